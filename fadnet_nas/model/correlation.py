@@ -1,0 +1,65 @@
+"""Point-wise (1-D, horizontal) correlation as a registered torch operator.
+
+``corr[:, i, :, x] = mean_c(left[:, c, :, x] * right[:, c, :, x - i])`` for ``x >= i`` and 0
+elsewhere. Displacements as large as the feature width or larger (narrow inputs) repeat the
+zero-displacement map: that is what the released FADNet++ code computes, and released weights
+are only reproduced with it. It is an operator of its own (``torch.ops.fadnet_nas.correlation``) rather than a
+Python loop so that FLOP counters see one node and can count it: fvcore through a handle on the
+traced op, ``FlopCounterMode`` through a registered formula (see :mod:`fadnet_nas.flops`).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+@torch.library.custom_op("fadnet_nas::correlation", mutates_args=())
+def correlation(left: Tensor, right: Tensor, displacements: int) -> Tensor:
+    """Mean-over-channels correlation of ``left`` with ``right`` shifted by 0…displacements-1."""
+    batch, channels, height, width = left.shape
+    out = left.new_zeros(batch, displacements, height, width)
+    for i in range(min(displacements, width)):
+        # sum then scale: one reduction pass, same value as mean
+        torch.sum(left[:, :, :, i:] * right[:, :, :, : width - i], dim=1, out=out[:, i, :, i:])
+    if displacements > width:
+        out[:, width:] = out[:, :1]
+    return out.mul_(1.0 / channels)
+
+
+@correlation.register_fake
+def _correlation_fake(left: Tensor, right: Tensor, displacements: int) -> Tensor:
+    batch, _, height, width = left.shape
+    return left.new_empty(batch, displacements, height, width)
+
+
+def _setup_context(ctx, inputs, output) -> None:  # noqa: ANN001 - signature fixed by torch
+    left, right, _ = inputs
+    ctx.save_for_backward(left, right)
+
+
+def _backward(ctx, grad: Tensor):  # noqa: ANN001, ANN202 - signature fixed by torch
+    left, right = ctx.saved_tensors
+    width, channels = left.shape[3], left.shape[1]
+    grad = grad / channels
+    grad_left = torch.zeros_like(left) if ctx.needs_input_grad[0] else None
+    grad_right = torch.zeros_like(right) if ctx.needs_input_grad[1] else None
+    if grad.shape[1] > width:  # the repeated zero-displacement maps of narrow inputs
+        grad = torch.cat((grad[:, :1] + grad[:, width:].sum(1, keepdim=True), grad[:, 1:width]), 1)
+    for i in range(grad.shape[1]):
+        g = grad[:, i : i + 1, :, i:]
+        if grad_left is not None:
+            grad_left[:, :, :, i:] += g * right[:, :, :, : width - i]
+        if grad_right is not None:
+            grad_right[:, :, :, : width - i] += g * left[:, :, :, i:]
+    return grad_left, grad_right, None
+
+
+correlation.register_autograd(_backward, setup_context=_setup_context)
+
+
+def correlation_macs(left_shape: tuple[int, ...], displacements: int) -> int:
+    """Multiply-accumulates of one correlation: one per channel, row and valid (x, i) pair."""
+    batch, channels, height, width = left_shape
+    valid = sum(width - i for i in range(min(displacements, width)))
+    return batch * channels * height * valid

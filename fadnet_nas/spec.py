@@ -1,0 +1,330 @@
+"""The declarative FADNet++ spec: the single source of truth for a network.
+
+A spec is a YAML file and the equivalent frozen dataclass :class:`Spec`. Every entry point
+(info, train, search, evaluate, predict) builds its network from one through
+:func:`fadnet_nas.build_model`. Loading validates everything and raises :class:`SpecError`
+with one line that names the file and the key.
+
+Layer widths are ``base channels x ratio``: encoder layers use the encoder ratio E, decoder
+layers the decoder ratio D. With the FADNet++ defaults the first conv has ``2*E`` channels,
+which the paper writes ``bE = 2E``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .atomic import atomic_write_text
+from .errors import SpecError
+
+#: Base channels of the encoder levels 1/2, 1/4, 1/8, 1/16, 1/32, 1/64 (times E).
+DEFAULT_ENCODER_CHANNELS = (2, 4, 8, 16, 32, 64)
+#: Base channels of the decoder levels 1/32, 1/16, 1/8, 1/4, 1/2, 1/1 (times D).
+DEFAULT_DECODER_CHANNELS = (32, 16, 8, 4, 2, 2)
+#: Base channels of ``conv_redir``, the left-feature branch concatenated with the correlation.
+DEFAULT_REDIR_CHANNELS = 2
+#: Correlation levels (feature stride) the encoder offers for point-wise correlation.
+CORRELATION_STRIDES = (4, 8, 16)
+#: The released models provision the conv after the correlation for this max disparity.
+PROVISIONED_MAX_DISP = 400
+BLOCK_KINDS = ("residual", "plain")
+NUM_LEVELS = 6
+
+
+@dataclass(frozen=True)
+class CorrelationSpec:
+    """Where the point-wise correlation sits and how many displacements it computes.
+
+    ``stride`` is the feature level (4, 8 or 16 for 1/4, 1/8, 1/16). ``range`` and
+    ``provisioned_range`` left as ``None`` are derived from ``max_disp``; see
+    :meth:`Spec.correlation_range` and :meth:`Spec.provisioned_range`.
+    """
+
+    stride: int = 8
+    range: int | None = None
+    provisioned_range: int | None = None
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A complete FADNet++-family network.
+
+    >>> spec = Spec(name="mine", encoder_ratio=3, decoder_ratio=2)
+    >>> spec.correlation_range
+    40
+    """
+
+    name: str = "fadnet"
+    encoder_ratio: int = 16
+    decoder_ratio: int = 16
+    encoder_channels: tuple[int, ...] = DEFAULT_ENCODER_CHANNELS
+    decoder_channels: tuple[int, ...] = DEFAULT_DECODER_CHANNELS
+    redir_channels: int = DEFAULT_REDIR_CHANNELS
+    correlation: CorrelationSpec = field(default_factory=CorrelationSpec)
+    max_disp: int = 192
+    block: str = "residual"
+    input_channels: int = 3
+    min_input_width: int = 512
+    space: str | None = None
+
+    def __post_init__(self) -> None:
+        # Lists from YAML or user code become tuples so that specs are hashable and comparable.
+        object.__setattr__(self, "encoder_channels", tuple(self.encoder_channels))
+        object.__setattr__(self, "decoder_channels", tuple(self.decoder_channels))
+        if isinstance(self.correlation, Mapping):
+            object.__setattr__(self, "correlation", CorrelationSpec(**self.correlation))
+
+    # Derived quantities -------------------------------------------------------------------
+    @property
+    def correlation_range(self) -> int:
+        """Number of displacements; default ``max_disp // stride + 16`` (40 at 1/8, 192)."""
+        if self.correlation.range is not None:
+            return self.correlation.range
+        return self.max_disp // self.correlation.stride + 16
+
+    @property
+    def provisioned_range(self) -> int:
+        """Input displacements the post-correlation conv is provisioned for.
+
+        Default ``400 // stride + 16`` (66 at 1/8, as in the released models), or the
+        correlation range if that is larger.
+        """
+        if self.correlation.provisioned_range is not None:
+            return self.correlation.provisioned_range
+        return max(PROVISIONED_MAX_DISP // self.correlation.stride + 16, self.correlation_range)
+
+    @property
+    def correlation_level(self) -> int:
+        """Encoder level index of the correlation: 2 for 1/4, 3 for 1/8, 4 for 1/16."""
+        return self.correlation.stride.bit_length() - 1
+
+    def encoder_width(self, level: int) -> int:
+        """Channels of encoder level ``level`` (1 = 1/2 … 6 = 1/64)."""
+        return self.encoder_channels[level - 1] * self.encoder_ratio
+
+    def decoder_width(self, level: int) -> int:
+        """Channels of decoder level ``level`` (5 = 1/32 … 0 = 1/1)."""
+        return self.decoder_channels[5 - level] * self.decoder_ratio
+
+    @property
+    def redir_width(self) -> int:
+        return self.redir_channels * self.encoder_ratio
+
+    # Identity -----------------------------------------------------------------------------
+    def network_dict(self) -> dict[str, Any]:
+        """Everything that determines the network, with derived values filled in."""
+        return {
+            "encoder_ratio": self.encoder_ratio,
+            "decoder_ratio": self.decoder_ratio,
+            "encoder_channels": list(self.encoder_channels),
+            "decoder_channels": list(self.decoder_channels),
+            "redir_channels": self.redir_channels,
+            "correlation": {
+                "stride": self.correlation.stride,
+                "range": self.correlation_range,
+                "provisioned_range": self.provisioned_range,
+            },
+            "max_disp": self.max_disp,
+            "block": self.block,
+            "input_channels": self.input_channels,
+        }
+
+    @property
+    def content_hash(self) -> str:
+        """Stable hash of the network (not of its name): same network, same hash."""
+        blob = json.dumps(self.network_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def replace(self, **changes: Any) -> "Spec":
+        """A copy with ``changes`` applied and validated, e.g. ``replace(encoder_ratio=3)``."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise SpecError(f"{self.name}: unknown spec key {sorted(unknown)[0]!r}")
+        if isinstance(changes.get("correlation"), Mapping):
+            changes["correlation"] = dataclasses.replace(self.correlation, **changes["correlation"])
+        new = dataclasses.replace(self, **changes)
+        validate(new, source=f"spec {self.name!r}")
+        return new
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as plain data, derived values left out (they stay derived)."""
+        data: dict[str, Any] = {
+            "name": self.name,
+            "encoder_ratio": self.encoder_ratio,
+            "decoder_ratio": self.decoder_ratio,
+            "encoder_channels": list(self.encoder_channels),
+            "decoder_channels": list(self.decoder_channels),
+            "redir_channels": self.redir_channels,
+            "correlation": {
+                k: v for k, v in dataclasses.asdict(self.correlation).items() if v is not None
+            },
+            "max_disp": self.max_disp,
+            "block": self.block,
+            "input_channels": self.input_channels,
+            "min_input_width": self.min_input_width,
+        }
+        if self.space is not None:
+            data["space"] = self.space
+        return data
+
+
+# Loading and validation -----------------------------------------------------------------
+
+_TOP_KEYS = {f.name for f in dataclasses.fields(Spec)}
+_CORR_KEYS = {f.name for f in dataclasses.fields(CorrelationSpec)}
+
+
+def _unknown_key(source: str, key: str, known: set[str], prefix: str = "") -> SpecError:
+    close = difflib.get_close_matches(key, sorted(known), n=1)
+    hint = f" (did you mean {prefix}{close[0]!r}?)" if close else ""
+    return SpecError(f"{source}: {prefix}{key}: unknown key{hint}")
+
+
+def _check_int(source: str, key: str, value: Any, minimum: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise SpecError(f"{source}: {key}: expected an integer, got {value!r}")
+    if value < minimum:
+        raise SpecError(f"{source}: {key}: must be >= {minimum}, got {value}")
+
+
+def spec_from_dict(data: Any, source: str = "<spec>", base_dir: Path | None = None) -> Spec:
+    """Build and validate a :class:`Spec` from parsed YAML; ``source`` names it in errors."""
+    if not isinstance(data, Mapping):
+        raise SpecError(f"{source}: expected a mapping of spec keys, got {type(data).__name__}")
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise _unknown_key(source, str(key), _TOP_KEYS)
+    values = dict(data)
+    corr = values.get("correlation", {})
+    if corr is None:
+        corr = {}
+    if not isinstance(corr, Mapping):
+        raise SpecError(f"{source}: correlation: expected a mapping, got {corr!r}")
+    for key in corr:
+        if key not in _CORR_KEYS:
+            raise _unknown_key(source, str(key), _CORR_KEYS, prefix="correlation.")
+    values["correlation"] = CorrelationSpec(**corr)
+    for key in ("encoder_channels", "decoder_channels"):
+        if key in values and not isinstance(values[key], (list, tuple)):
+            raise SpecError(f"{source}: {key}: expected a list of {NUM_LEVELS} integers")
+    if "name" in values and not isinstance(values["name"], str):
+        raise SpecError(f"{source}: name: expected a string, got {values['name']!r}")
+    spec = Spec(**values)
+    validate(spec, source=source, base_dir=base_dir)
+    return spec
+
+
+def validate(spec: Spec, source: str = "<spec>", base_dir: Path | None = None) -> None:
+    """Raise :class:`SpecError` naming ``source`` and the key if ``spec`` is not buildable."""
+    if not isinstance(spec.name, str) or not spec.name:
+        raise SpecError(f"{source}: name: expected a non-empty string")
+    _check_int(source, "encoder_ratio", spec.encoder_ratio)
+    _check_int(source, "decoder_ratio", spec.decoder_ratio)
+    for key in ("encoder_channels", "decoder_channels"):
+        values = getattr(spec, key)
+        if len(values) != NUM_LEVELS:
+            raise SpecError(f"{source}: {key}: expected {NUM_LEVELS} values, got {len(values)}")
+        for i, value in enumerate(values):
+            _check_int(source, f"{key}[{i}]", value)
+    _check_int(source, "redir_channels", spec.redir_channels)
+    _check_int(source, "max_disp", spec.max_disp)
+    _check_int(source, "input_channels", spec.input_channels)
+    _check_int(source, "min_input_width", spec.min_input_width, minimum=64)
+    if spec.min_input_width % 64:
+        raise SpecError(f"{source}: min_input_width: must be a multiple of 64, got {spec.min_input_width}")
+    if spec.block not in BLOCK_KINDS:
+        raise SpecError(f"{source}: block: expected one of {list(BLOCK_KINDS)}, got {spec.block!r}")
+    corr = spec.correlation
+    if isinstance(corr.stride, bool) or corr.stride not in CORRELATION_STRIDES:
+        raise SpecError(
+            f"{source}: correlation.stride: the encoder offers correlation at 1/4, 1/8 or 1/16 "
+            f"(stride 4, 8 or 16), got {corr.stride!r}"
+        )
+    if corr.range is not None:
+        _check_int(source, "correlation.range", corr.range)
+    if corr.provisioned_range is not None:
+        _check_int(source, "correlation.provisioned_range", corr.provisioned_range)
+    feature_width = spec.min_input_width // corr.stride
+    if spec.correlation_range > feature_width:
+        raise SpecError(
+            f"{source}: correlation.range: {spec.correlation_range} displacements do not fit the "
+            f"{feature_width} feature columns at 1/{corr.stride} of the smallest supported input "
+            f"(min_input_width {spec.min_input_width})"
+        )
+    if spec.correlation_range > spec.provisioned_range:
+        raise SpecError(
+            f"{source}: correlation.range: {spec.correlation_range} exceeds "
+            f"correlation.provisioned_range {spec.provisioned_range}"
+        )
+    if spec.space is not None:
+        from .space import load_space  # the space module imports this one
+
+        if not isinstance(spec.space, str):
+            raise SpecError(f"{source}: space: expected a file name, got {spec.space!r}")
+        space = load_space(resolve_space_path(spec.space, base_dir))
+        problem = space.ratio_problem(spec.encoder_ratio, spec.decoder_ratio)
+        if problem:
+            raise SpecError(f"{source}: {problem}")
+
+
+def resolve_space_path(name: str, base_dir: Path | None) -> Path:
+    """A space named in a spec: relative to the spec's folder, else in the bundled spaces/."""
+    from .variants import spaces_dir
+
+    candidates = [Path(name)]
+    if base_dir is not None:
+        candidates.insert(0, base_dir / name)
+    candidates.append(spaces_dir() / name)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    return candidates[0]
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such spec file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: cannot read: {exc}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise SpecError(f"{path}: invalid YAML{where}: {problem}") from None
+
+
+def load_spec(path: str | os.PathLike[str]) -> Spec:
+    """Load and validate a spec file.
+
+    >>> spec = load_spec("spaces/fadnet-s.yaml")  # doctest: +SKIP
+    """
+    path = Path(path)
+    return spec_from_dict(_read_yaml(path), source=str(path), base_dir=path.parent)
+
+
+def dumps_spec(spec: Spec) -> str:
+    """The spec as YAML text, with the derived correlation values noted in a comment."""
+    header = (
+        f"# FADNet++ spec {spec.name!r}; content hash {spec.content_hash}\n"
+        f"# correlation: {spec.correlation_range} displacements at 1/{spec.correlation.stride}, "
+        f"post-correlation conv provisioned for {spec.provisioned_range}\n"
+    )
+    return header + yaml.safe_dump(spec.to_dict(), sort_keys=False, default_flow_style=None)
+
+
+def dump_spec(spec: Spec, path: str | os.PathLike[str]) -> None:
+    """Write ``spec`` as YAML, atomically."""
+    atomic_write_text(path, dumps_spec(spec))

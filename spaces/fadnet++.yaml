@@ -1,0 +1,16 @@
+# FADNet++ as published (Wang et al., FADNet++, Table 4): E=16, D=16.
+# Widths are base channels x ratio; every other key holds the FADNet++ default.
+name: fadnet++
+encoder_ratio: 16
+decoder_ratio: 16
+encoder_channels: [2, 4, 8, 16, 32, 64]   # levels 1/2 ... 1/64, times encoder_ratio
+decoder_channels: [32, 16, 8, 4, 2, 2]    # levels 1/32 ... 1/1, times decoder_ratio
+redir_channels: 2                         # conv_redir beside the correlation, times encoder_ratio
+correlation:
+  stride: 8                 # correlation after the 1/8 features
+  range: 40                 # max_disp // 8 + 16 displacements
+  provisioned_range: 66     # conv3_1 provisioned for 400 // 8 + 16, as released
+max_disp: 192
+block: residual             # Dual-ResBlock; "plain" gives the Dual-Conv (DispNetC/CRL) baseline
+input_channels: 3
+min_input_width: 512
