@@ -1,0 +1,102 @@
+"""``python -m fadnet_nas.info``: what a spec costs — parameters, MACs, activations, latency.
+
+Examples::
+
+    python -m fadnet_nas.info --spec spaces/fadnet-s.yaml
+    python -m fadnet_nas.info --spec fadnet-t --height 384 --width 768 --latency --json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any, Sequence
+
+import torch
+
+from . import cli
+from .flops import count_macs
+from .latency import measure_latency
+from .model import build_model
+from .model.padding import InputPadder
+from .spec import dumps_spec
+
+
+def build_parser():  # noqa: ANN201
+    p = cli.parser("python -m fadnet_nas.info", __doc__.split("\n\n")[0])
+    cli.add_spec_argument(p)
+    cli.add_size_arguments(p)
+    cli.add_device_argument(p)
+    p.add_argument("--latency", action="store_true", help="also measure the eval-mode latency on --device")
+    p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
+    p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    return p
+
+
+def describe(spec_arg: str, height: int, width: int, device: str = "cpu", latency: bool = False,
+             warmup: int = 3, repeats: int = 10) -> dict[str, Any]:
+    """Everything ``info`` prints, as a dict (the ``--json`` output)."""
+    spec = cli.spec_from_args(spec_arg)
+    cli.check_size(height, width)
+    run_h, run_w = InputPadder((height, width)).padded_shape
+    model = build_model(spec)
+    params = sum(p.numel() for p in model.parameters())
+    compute = count_macs(model, run_h, run_w)
+    result: dict[str, Any] = {
+        "spec": spec.to_dict(),
+        "spec_source": spec_arg,
+        "content_hash": spec.content_hash,
+        "correlation_range": spec.correlation_range,
+        "provisioned_range": spec.provisioned_range,
+        "parameters": params,
+        "params_m": round(params / 1e6, 4),
+        "input": [height, width],
+        "run_input": [run_h, run_w],
+        "gmacs": round(compute.gmacs, 4),
+        "macs_by_operator": compute.by_operator,
+        "mac_counter": compute.counter,
+        "activations": compute.activations,
+    }
+    if latency:
+        target = cli.torch_device(device)
+        report = measure_latency(model, run_h, run_w, target, warmup=warmup, repeats=repeats)
+        result["latency"] = {**report.to_dict(), "source": "measured"}
+    return result
+
+
+def format_text(info: dict[str, Any], spec_yaml: str) -> str:
+    lines = [spec_yaml.rstrip(), ""]
+    lines.append(f"parameters   {info['params_m']:.2f} M ({info['parameters']:,})")
+    breakdown = ", ".join(f"{k} {v / 1e9:.3f}" for k, v in sorted(info["macs_by_operator"].items(), key=lambda kv: -kv[1]))
+    size = "x".join(map(str, info["run_input"]))
+    padded = "" if info["run_input"] == info["input"] else f" (padded from {info['input'][0]}x{info['input'][1]})"
+    lines.append(f"compute      {info['gmacs']:.2f} GMAC at {size}{padded} [{info['mac_counter']}; multiply-accumulates, G: {breakdown}]")
+    if info["activations"] is not None:
+        lines.append(f"activations  {info['activations'] / 1e6:.1f} M elements, {info['activations'] * 4 / 2**20:.0f} MiB at fp32 [fvcore: conv outputs]")
+    if "latency" in info:
+        lat = info["latency"]
+        lines.append(
+            f"latency      {lat['median_ms']:.1f} ms median, measured on {lat['device']} "
+            f"({lat['repeats']} runs after {lat['warmup']} warm-up; min {lat['min_ms']:.1f}, "
+            f"p10 {lat['p10_ms']:.1f}, p90 {lat['p90_ms']:.1f}; {lat['threads']} threads)"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.repeats < 1 or args.warmup < 0:
+        print("error: --repeats must be >= 1 and --warmup >= 0", file=sys.stderr)
+        return cli.EXIT_BAD_INPUT
+    info = describe(args.spec, args.height, args.width, args.device, args.latency, args.warmup, args.repeats)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(format_text(info, dumps_spec(cli.spec_from_args(args.spec))))
+    return cli.EXIT_OK
+
+
+if __name__ == "__main__":
+    torch.set_grad_enabled(False)
+    sys.exit(cli.run(main))

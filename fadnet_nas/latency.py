@@ -1,0 +1,83 @@
+"""Measuring inference latency on a local device, with a documented protocol.
+
+Protocol: batch 1, eval mode, ``torch.inference_mode()``, random normalised inputs at the
+target resolution; ``warmup`` untimed forwards (cuDNN autotuning and allocator growth happen
+there), then ``repeats`` timed forwards, each bracketed by ``torch.cuda.synchronize`` on GPU.
+The median is the figure; the spread (min, 10th and 90th percentile) is kept with it.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class LatencyReport:
+    """Timing of one model at one resolution on one device (milliseconds)."""
+
+    median_ms: float
+    min_ms: float
+    p10_ms: float
+    p90_ms: float
+    repeats: int
+    warmup: int
+    device: str
+    height: int
+    width: int
+    threads: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _synchronize(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _percentile(sorted_values: list[float], q: float) -> float:
+    index = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
+    return sorted_values[index]
+
+
+def measure_latency(model: nn.Module, height: int, width: int, device: torch.device | str = "cpu",
+                    warmup: int = 3, repeats: int = 10) -> LatencyReport:
+    """Median eval-mode forward time of ``model`` at ``height x width`` on ``device``.
+
+    >>> import fadnet_nas
+    >>> model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    >>> measure_latency(model, 128, 256, repeats=3).median_ms > 0  # doctest: +SKIP
+    True
+    """
+    if repeats < 1:
+        raise ValueError("repeats must be >= 1")
+    device = torch.device(device)
+    was_training = model.training
+    model.eval().to(device)
+    channels = getattr(getattr(model, "spec", None), "input_channels", 3)
+    left = torch.randn(1, channels, height, width, device=device)
+    right = torch.randn(1, channels, height, width, device=device)
+    times = []
+    try:
+        with torch.inference_mode():
+            for _ in range(warmup):
+                model(left, right)
+            _synchronize(device)
+            for _ in range(repeats):
+                start = time.perf_counter()
+                model(left, right)
+                _synchronize(device)
+                times.append((time.perf_counter() - start) * 1e3)
+    finally:
+        model.train(was_training)
+    ordered = sorted(times)
+    return LatencyReport(
+        median_ms=statistics.median(ordered), min_ms=ordered[0], p10_ms=_percentile(ordered, 0.1),
+        p90_ms=_percentile(ordered, 0.9), repeats=repeats, warmup=warmup, device=str(device),
+        height=height, width=width, threads=torch.get_num_threads(),
+    )
