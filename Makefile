@@ -1,0 +1,24 @@
+# Two commands for a fresh machine (each bootstraps .venv when needed):
+#   make run    the main job on the embedded default
+#   make test   the test suite
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+.PHONY: run test bench install clean
+
+$(VENV)/.fadnet-installed: pyproject.toml scripts/bootstrap.sh
+	VENV=$(VENV) EXTRAS=dev bash scripts/bootstrap.sh
+
+install: $(VENV)/.fadnet-installed
+
+run: install
+	$(PY) -m fadnet_nas.info --spec spaces/fadnet-s.yaml --latency
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) benchmarks/bench_inference.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache
