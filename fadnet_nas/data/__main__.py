@@ -1,0 +1,110 @@
+"""``python -m fadnet_nas.data preview``: look at stereo samples as PNG files.
+
+Writes ``NNNN_left.png``, ``NNNN_right.png`` and ``NNNN_disparity.png`` (disparity colourised
+with the turbo colour map, scaled to the sample's largest valid disparity; invalid pixels
+black) for the first ``--count`` samples of ``--data`` (the synthetic data by default).
+Exit status 0 ok, 1 failure, 2 bad usage or input (one ``error: ...`` line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from .. import cli
+from ..atomic import atomic_open
+from ..errors import DataError
+from .registry import DATA_HELP, build_dataset
+from .sample import SPLITS, StereoSample
+from .synthetic import SyntheticConfig
+
+
+def colorize_disparity(disparity: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """BGR uint8 rendering of a disparity map: turbo colours, black where not ``valid``."""
+    top = float(disparity[valid].max()) if valid.any() else 1.0
+    scaled = np.clip(disparity / max(top, 1e-6) * 255.0, 0, 255).astype(np.uint8)
+    colours = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
+    colours[~valid] = 0
+    return colours
+
+
+def _write_png(path: Path, bgr: np.ndarray) -> None:
+    ok, encoded = cv2.imencode(".png", bgr)
+    if not ok:
+        raise RuntimeError(f"{path}: PNG encoding failed")
+    with atomic_open(path, "wb") as handle:
+        handle.write(encoded.tobytes())
+
+
+def write_preview(sample: StereoSample, out: Path, stem: str) -> list[Path]:
+    """Write the left, right and colourised disparity PNGs of ``sample``; return their paths."""
+    paths = [out / f"{stem}_{part}.png" for part in ("left", "right", "disparity")]
+    for image, path in zip((sample.left, sample.right), paths):
+        rgb = np.clip(image, 0, 255).round().astype(np.uint8)
+        _write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    _write_png(paths[2], colorize_disparity(sample.disparity, sample.valid))
+    return paths
+
+
+def build_parser() -> argparse.ArgumentParser:
+    top = cli.parser("python -m fadnet_nas.data", "Stereo data tools. COMMAND --help explains each command.")
+    commands = top.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    p = commands.add_parser(
+        "preview", formatter_class=cli.Formatter, help="write left/right/disparity PNGs of a few samples",
+        description="Write NNNN_left.png, NNNN_right.png and NNNN_disparity.png for the first samples of a data set.",
+    )
+    p.add_argument(
+        "--out", required=True, type=Path, metavar="DIR", default=argparse.SUPPRESS,
+        help="folder to write into (created if missing)",
+    )
+    p.add_argument("--count", type=int, default=4, help="number of samples to write")
+    p.add_argument("--data", default="synthetic", metavar="NAME:PATH", help=DATA_HELP)
+    p.add_argument("--split", default="train", choices=SPLITS, help="which split of the data set to preview")
+    p.add_argument("--height", type=int, default=256, help="synthetic sample height in pixels (synthetic data only)")
+    p.add_argument("--width", type=int, default=512, help="synthetic sample width in pixels (synthetic data only)")
+    p.add_argument("--max-disp", type=float, default=None, help="largest synthetic disparity in pixels; default min(width/4, 64)")
+    p.add_argument("--seed", type=int, default=0, help="synthetic seed: the same seed gives the same samples")
+    p.add_argument("--clean", action="store_true", help="synthetic views without the per-camera gain/bias/gamma/noise")
+    return top
+
+
+def _output_folder(out: Path) -> Path:
+    if out.exists() and not out.is_dir():
+        raise DataError(f"--out {out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"--out {out}: cannot create folder ({exc.strerror or exc})") from None
+    return out
+
+
+def preview(args: argparse.Namespace) -> int:
+    if args.count < 1:
+        raise DataError(f"--count must be at least 1, got {args.count}")
+    if args.seed < 0:
+        raise DataError(f"--seed must be non-negative, got {args.seed}")
+    try:
+        config = SyntheticConfig(args.height, args.width, args.max_disp, photometric=not args.clean)
+    except ValueError as exc:
+        raise DataError(f"--height/--width/--max-disp: {exc}") from None
+    dataset = build_dataset(args.data, args.split, synthetic=config, seed=args.seed)
+    out = _output_folder(args.out)
+    for index in range(min(args.count, len(dataset))):
+        sample = dataset[index]
+        paths = write_preview(sample, out, f"{index:04d}")
+        print(f"{sample.name}: {' '.join(str(p) for p in paths)}")
+    return cli.EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return preview(args)
+
+
+if __name__ == "__main__":
+    sys.exit(cli.run(main))

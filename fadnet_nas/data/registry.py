@@ -1,0 +1,137 @@
+"""Data sets by name, and the ``--data NAME:PATH[,NAME:PATH…]`` option that picks them.
+
+The registry is data: :data:`DATASETS` maps each name to a factory, so adding a data set is
+one entry, and the CLIs never branch on names. Several sources form one concatenated data
+set — the joint fine-tuning mix (e.g. ``kitti2015:/d/k15,kitti2012:/d/k12``).
+
+``synthetic`` needs no path; ``synthetic:N`` sets its sample count (default 1000 for "train",
+100 for "val").
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from torch.utils.data import ConcatDataset, Dataset
+
+from ..errors import DataError
+from .base import Transform
+from .eth3d import ETH3DDataset
+from .kitti import Kitti2012Dataset, Kitti2015Dataset
+from .middlebury import Middlebury2014Dataset, MiddleburyDataset
+from .sample import Split, check_split
+from .sceneflow import SceneFlowDataset
+from .synthetic import SyntheticConfig, SyntheticStereo
+
+DATA_HELP = (
+    "data set(s) as NAME:PATH[,NAME:PATH...], several = one concatenated mix; names: "
+    "sceneflow (cleanpass), sceneflow-finalpass, kitti2015, kitti2012, middlebury (MiddEval3), middlebury2014, eth3d, "
+    "synthetic (no path; synthetic:N sets the sample count)"
+)
+
+
+@dataclass(frozen=True)
+class DataSource:
+    """One ``NAME:PATH`` item of ``--data``; ``count`` is only used by ``synthetic``."""
+
+    name: str
+    path: Path | None = None
+    count: int | None = None
+
+
+@dataclass(frozen=True)
+class DatasetEntry:
+    """How to build one registered data set, and whether it reads from a folder."""
+
+    build: Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]
+    needs_path: bool = True
+    description: str = ""
+
+
+def _from_folder(cls: type, **options: Any) -> Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]:
+    def build(source: DataSource, split: Split, transform: Transform | None, _config: SyntheticConfig, _seed: int) -> Dataset:
+        return cls(source.path, split, transform=transform, **options)
+
+    return build
+
+
+def _synthetic(source: DataSource, split: Split, transform: Transform | None, config: SyntheticConfig, seed: int) -> Dataset:
+    return SyntheticStereo(source.count, split, seed=seed, config=config, transform=transform)
+
+
+DATASETS: Mapping[str, DatasetEntry] = {
+    "sceneflow": DatasetEntry(_from_folder(SceneFlowDataset), description="SceneFlow cleanpass; val = FlyingThings3D TEST"),
+    "sceneflow-finalpass": DatasetEntry(
+        _from_folder(SceneFlowDataset, pass_name="finalpass"), description="SceneFlow finalpass; val = FlyingThings3D TEST"
+    ),
+    "kitti2015": DatasetEntry(_from_folder(Kitti2015Dataset), description="KITTI 2015 training; val = every 5th frame"),
+    "kitti2012": DatasetEntry(_from_folder(Kitti2012Dataset), description="KITTI 2012 training; val = every 5th frame"),
+    "middlebury": DatasetEntry(_from_folder(MiddleburyDataset), description="MiddEval3 training (H unless PATH is trainingF/Q)"),
+    "middlebury2014": DatasetEntry(_from_folder(Middlebury2014Dataset), description="Middlebury 2014 <scene>-perfect"),
+    "eth3d": DatasetEntry(_from_folder(ETH3DDataset), description="ETH3D two-view training"),
+    "synthetic": DatasetEntry(_synthetic, needs_path=False, description="procedural FlyingThings3D-like pairs"),
+}
+
+
+def _parse_item(item: str, text: str) -> DataSource:
+    name, sep, rest = item.partition(":")
+    name, rest = name.strip().lower(), rest.strip()
+    if name not in DATASETS:
+        close = difflib.get_close_matches(name, DATASETS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise DataError(f"--data {text!r}: unknown data set {name!r} (known: {', '.join(DATASETS)}){hint}")
+    if not DATASETS[name].needs_path:
+        if not rest:
+            return DataSource(name)
+        if not rest.isdigit() or int(rest) < 1:
+            raise DataError(f"--data {text!r}: {name} takes no path, only an optional positive sample count ({name}:N)")
+        return DataSource(name, count=int(rest))
+    if not sep or not rest:
+        raise DataError(f"--data {text!r}: {name} needs a folder, as {name}:PATH")
+    return DataSource(name, Path(rest).expanduser())
+
+
+def parse_data_spec(text: str) -> list[DataSource]:
+    """Parse ``NAME:PATH[,NAME:PATH…]``; unknown names and missing paths are :class:`DataError`.
+
+    Only the first ``:`` of an item separates the name, so paths may contain colons.
+
+    >>> parse_data_spec("kitti2015:/data/kitti,synthetic:64")
+    [DataSource(name='kitti2015', path=PosixPath('/data/kitti'), count=None), DataSource(name='synthetic', path=None, count=64)]
+    """
+    items = [item.strip() for item in text.split(",")]
+    if not text.strip() or any(not item for item in items):
+        raise DataError(f"--data {text!r}: expected NAME:PATH[,NAME:PATH...] with no empty items")
+    return [_parse_item(item, text) for item in items]
+
+
+def build_dataset(
+    data: str | Sequence[DataSource],
+    split: Split = "train",
+    transform: Transform | None = None,
+    synthetic: SyntheticConfig = SyntheticConfig(),
+    seed: int = 0,
+) -> Dataset:
+    """The data set(s) named by ``data`` for ``split``, concatenated when there are several.
+
+    ``synthetic`` and ``seed`` configure ``synthetic`` sources only. Layout problems raise a
+    one-line :class:`DataError` here, before any training starts.
+
+    >>> train = build_dataset("synthetic:16", "train", synthetic=SyntheticConfig(64, 128))
+    >>> len(train)
+    16
+    """
+    check_split(split)
+    sources = parse_data_spec(data) if isinstance(data, str) else list(data)
+    if not sources:
+        raise DataError("--data: no data set given")
+    for source in sources:
+        if source.name not in DATASETS:
+            raise DataError(f"--data: unknown data set {source.name!r} (known: {', '.join(DATASETS)})")
+        if DATASETS[source.name].needs_path and source.path is None:
+            raise DataError(f"--data: {source.name} needs a folder, as {source.name}:PATH")
+    parts = [DATASETS[s.name].build(s, split, transform, synthetic, seed) for s in sources]
+    return parts[0] if len(parts) == 1 else ConcatDataset(parts)

@@ -1,0 +1,89 @@
+"""Procedural textures and per-view photometric changes for the synthetic stereo data.
+
+Textures are float32 RGB rasters in 0..255 mixing noise at several scales, stripes and
+checkers with soft or hard edges, and nearly flat patches, so that a network sees the range
+of matching difficulty of FlyingThings3D: rich texture, repetitive patterns and weakly
+textured regions. They are smooth at the one-pixel scale (finest noise cell 2 px) because
+the right view samples them at sub-pixel positions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+_NOISE_CELLS_PX = (2, 3, 4, 6, 8, 12, 16, 24, 32, 48)
+
+
+def smooth_noise(rng: np.random.Generator, height: int, width: int, cell_px: int) -> np.ndarray:
+    """Zero-mean noise with features about ``cell_px`` pixels wide (bicubic-upsampled grid)."""
+    grid = rng.standard_normal((height // cell_px + 2, width // cell_px + 2), dtype=np.float32)
+    # Upsampling to just one cell more than needed (a scale of about cell_px) keeps the cost
+    # proportional to the output; the random crop offset hides the grid's phase.
+    field = cv2.resize(grid, (width + cell_px, height + cell_px), interpolation=cv2.INTER_CUBIC)
+    oy, ox = rng.integers(0, cell_px, size=2)
+    return field[oy:oy + height, ox:ox + width]
+
+
+def _normalised(pattern: np.ndarray) -> np.ndarray:
+    return np.clip(pattern / (2.5 * float(pattern.std()) + 1e-6), -1.0, 1.0)
+
+
+def _multiscale_noise(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    cells = rng.choice(_NOISE_CELLS_PX, size=int(rng.integers(2, 5)), replace=False)
+    pattern = sum(rng.uniform(0.3, 1.0) * smooth_noise(rng, height, width, int(c)) for c in cells)
+    return _normalised(pattern)
+
+
+def _waves(rng: np.random.Generator, height: int, width: int, checker: bool) -> np.ndarray:
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    angle = rng.uniform(0, np.pi)
+    periods = rng.uniform(5.0, 24.0, size=2)
+    u = xs * np.cos(angle) + ys * np.sin(angle)
+    wave = np.sin(2 * np.pi * u / periods[0] + rng.uniform(0, 2 * np.pi))
+    if checker:
+        v = -xs * np.sin(angle) + ys * np.cos(angle)
+        wave = wave * np.sin(2 * np.pi * v / periods[1] + rng.uniform(0, 2 * np.pi))
+    # tanh(k sin(2 pi u / P)) has edges about P / (2 pi k) wide; keeping them >= 0.5 px keeps the
+    # texture band-limited, so sub-pixel sampling in the right view does not alias.
+    sharpness = rng.uniform(1.0, max(1.0, min(5.0, float(periods.min()) / np.pi)))
+    pattern = np.tanh(sharpness * wave) / np.tanh(sharpness)
+    # A little noise breaks the exact periodicity, as real stripes never repeat perfectly.
+    return 0.8 * pattern + 0.2 * _multiscale_noise(rng, height, width)
+
+
+def random_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """A random float32 ``(height, width, 3)`` texture in 0..255."""
+    kind = rng.choice(("noise", "stripes", "checker", "flat"), p=(0.5, 0.2, 0.12, 0.18))
+    if kind == "noise":
+        pattern = _multiscale_noise(rng, height, width)
+    elif kind == "flat":
+        pattern = 0.04 * _normalised(smooth_noise(rng, height, width, 24))
+    else:
+        pattern = _waves(rng, height, width, checker=kind == "checker")
+    if kind != "flat" and rng.random() < 0.3:
+        # Carve weakly textured patches out of a textured surface.
+        keep = np.clip(2.0 * _normalised(smooth_noise(rng, height, width, 32)) + 0.5, 0.0, 1.0)
+        pattern = pattern * keep
+    mean = rng.uniform(40.0, 215.0, size=3).astype(np.float32)
+    tint = 0.6 + 0.4 * rng.uniform(-1.0, 1.0, size=3) ** 3
+    contrast = (rng.uniform(25.0, 90.0) * tint).astype(np.float32)
+    texture = mean + pattern[:, :, None] * contrast
+    if rng.random() < 0.5:
+        chroma = np.stack([smooth_noise(rng, height, width, 32) for _ in range(3)], axis=-1)
+        texture = texture + rng.uniform(4.0, 15.0) * chroma
+    return np.clip(texture, 0.0, 255.0).astype(np.float32)
+
+
+def photometric_change(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One camera's response: gain (slightly per channel), bias, gamma and sensor noise."""
+    gain = rng.uniform(0.8, 1.2) * rng.uniform(0.97, 1.03, size=3)
+    bias = rng.uniform(-12.0, 12.0) / 255.0
+    gamma = rng.uniform(0.8, 1.25)
+    # Uniform noise of the same standard deviation: a quarter of the cost of Gaussian samples.
+    noise_std = rng.uniform(0.5, 2.5)
+    noise = (rng.random(image.shape, dtype=np.float32) - 0.5) * np.float32(math.sqrt(12.0) * noise_std)
+    response = np.clip(image / 255.0 * gain.astype(np.float32) + bias, 0.0, 1.0) ** gamma
+    return np.clip(255.0 * response + noise, 0.0, 255.0).astype(np.float32)
