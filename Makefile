@@ -12,7 +12,7 @@ $(VENV)/.fadnet-installed: pyproject.toml scripts/bootstrap.sh
 install: $(VENV)/.fadnet-installed
 
 run: install
-	$(PY) -m fadnet_nas.info --spec spaces/fadnet-s.yaml --latency
+	$(PY) -m fadnet_nas.train --spec spaces/fadnet-t.yaml --out runs/fadnet-t-synthetic $(if $(wildcard runs/fadnet-t-synthetic/last.pth),--resume,)
 
 test: install
 	$(PY) -m pytest -q

@@ -141,3 +141,17 @@ def test_save_checkpoint_is_atomic_and_self_describing(tiny_spec, tmp_path, monk
     monkeypatch.undo()
     saved = torch.load(path, weights_only=False)
     assert saved["epoch"] == 1 and fadnet_nas.spec_from_dict(saved["spec"]) == tiny_spec
+
+
+def test_eval_runs_channels_last_and_training_runs_nchw():
+    # regression: oneDNN's channels_last conv backward segfaulted on this FADNet-T batch
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    torch.manual_seed(0)
+    left, right = torch.randn(4, 3, 128, 256), torch.randn(4, 3, 128, 256)
+    initial, final = model(left, right)
+    sum(o.mean() for o in initial + final).backward()
+    assert model.memory_format == torch.contiguous_format
+    model.eval()
+    assert model.extract_network.conv1[0].weight.is_contiguous(memory_format=torch.channels_last)
+    model.train()
+    assert model.extract_network.conv1[0].weight.is_contiguous()

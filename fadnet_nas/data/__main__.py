@@ -17,28 +17,11 @@ import cv2
 import numpy as np
 
 from .. import cli
-from ..atomic import atomic_open
 from ..errors import DataError
+from ..visualize import colorize_disparity, write_png
 from .registry import DATA_HELP, build_dataset
 from .sample import SPLITS, StereoSample
 from .synthetic import SyntheticConfig
-
-
-def colorize_disparity(disparity: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """BGR uint8 rendering of a disparity map: turbo colours, black where not ``valid``."""
-    top = float(disparity[valid].max()) if valid.any() else 1.0
-    scaled = np.clip(disparity / max(top, 1e-6) * 255.0, 0, 255).astype(np.uint8)
-    colours = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
-    colours[~valid] = 0
-    return colours
-
-
-def _write_png(path: Path, bgr: np.ndarray) -> None:
-    ok, encoded = cv2.imencode(".png", bgr)
-    if not ok:
-        raise RuntimeError(f"{path}: PNG encoding failed")
-    with atomic_open(path, "wb") as handle:
-        handle.write(encoded.tobytes())
 
 
 def write_preview(sample: StereoSample, out: Path, stem: str) -> list[Path]:
@@ -46,8 +29,8 @@ def write_preview(sample: StereoSample, out: Path, stem: str) -> list[Path]:
     paths = [out / f"{stem}_{part}.png" for part in ("left", "right", "disparity")]
     for image, path in zip((sample.left, sample.right), paths):
         rgb = np.clip(image, 0, 255).round().astype(np.uint8)
-        _write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    _write_png(paths[2], colorize_disparity(sample.disparity, sample.valid))
+        write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    write_png(paths[2], colorize_disparity(sample.disparity, sample.valid))
     return paths
 
 

@@ -17,9 +17,16 @@ from .pfm import read_pfm
 from .sample import CorruptSampleError
 
 
+def _imread(path: Path, flags: int) -> np.ndarray | None:
+    # OpenCV prints its own multi-line warning for a missing file; say it in one line instead
+    if not Path(path).is_file():
+        raise CorruptSampleError(f"{path}: no such image file", str(path))
+    return cv2.imread(str(path), flags)
+
+
 def read_rgb(path: Path) -> np.ndarray:
     """An 8- or 16-bit colour or grey image as float32 ``(H, W, 3)`` RGB in 0..255."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    image = _imread(path, cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CorruptSampleError(f"{path}: cannot read image (missing, truncated or not an image)", str(path))
     if image.dtype == np.uint16:
@@ -35,7 +42,7 @@ def read_rgb(path: Path) -> np.ndarray:
 
 def read_gray_u8(path: Path) -> np.ndarray:
     """A single-channel 8-bit mask image (Middlebury/ETH3D ``mask0nocc.png``) as uint8."""
-    mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    mask = _imread(path, cv2.IMREAD_GRAYSCALE)
     if mask is None:
         raise CorruptSampleError(f"{path}: cannot read mask image (missing, truncated or not an image)", str(path))
     return mask
@@ -46,7 +53,7 @@ def read_kitti_disparity(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
     Returns ``(disparity float32, valid bool)``.
     """
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    raw = _imread(path, cv2.IMREAD_UNCHANGED)
     if raw is None:
         raise CorruptSampleError(f"{path}: cannot read KITTI disparity PNG (missing, truncated or not an image)", str(path))
     if raw.dtype != np.uint16 or raw.ndim != 2:

@@ -26,17 +26,45 @@ class FADNet(nn.Module):
         self.extract_network = FeatureExtractor(spec)
         self.cunet = RBNetC(spec)
         self.dispnetres = RBNetS(spec)
-        self.set_memory_format(torch.channels_last)
+        self.reset_parameters()
+        #: Layout used in eval mode; train mode always runs NCHW (see :meth:`train`).
+        self.inference_memory_format = torch.channels_last
+        self.memory_format = torch.contiguous_format
+
+    def reset_parameters(self) -> None:
+        """The released initialisation: Kaiming-normal conv weights, zero biases, unit BN.
+
+        PyTorch's default (Kaiming-uniform with a=sqrt(5)) starts the deep decoder with much
+        smaller activations, and training from scratch is markedly slower with it.
+        """
+        for module in self.modules():
+            if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
+                nn.init.kaiming_normal_(module.weight)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.BatchNorm2d):
+                nn.init.ones_(module.weight)
+                nn.init.zeros_(module.bias)
+
+    def train(self, mode: bool = True) -> "FADNet":
+        """Switch mode; eval mode also switches to ``inference_memory_format``.
+
+        oneDNN (CPU) runs NHWC convolutions fastest: channels_last takes about 25 % off
+        FADNet-M's CPU inference latency. Training stays NCHW because oneDNN's channels_last
+        convolution backward crashes (segfault) on this model with PyTorch 2.13 CPU.
+        Parameters keep their names and shapes in either layout, so checkpoints are unaffected.
+        Set ``inference_memory_format = torch.contiguous_format`` to never switch (the trainer
+        does, so that DistributedDataParallel's gradient buckets keep their layout).
+        """
+        super().train(mode)
+        return self.set_memory_format(torch.contiguous_format if mode else self.inference_memory_format)
 
     def set_memory_format(self, memory_format: torch.memory_format) -> "FADNet":
-        """Run in ``channels_last`` (the default) or ``contiguous_format``.
-
-        oneDNN (CPU) and cuDNN with AMP run NHWC convolutions fastest: channels_last takes
-        about 25 % off FADNet-M's CPU latency. Parameters keep their names and shapes, so
-        checkpoints are unaffected (loading copies into whatever layout the model has).
-        """
-        self.memory_format = memory_format
-        return self.to(memory_format=memory_format)
+        """Lay parameters and inputs out as ``memory_format`` (no-op if already so)."""
+        if memory_format != getattr(self, "memory_format", None):
+            self.to(memory_format=memory_format)
+            self.memory_format = memory_format
+        return self
 
     def forward(self, left: Tensor, right: Tensor, return_initial: bool = False):  # noqa: ANN201
         level = self.cunet.level

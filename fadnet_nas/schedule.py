@@ -1,0 +1,162 @@
+"""The four-round training schedule of FADNet++, as a YAML-able object.
+
+Each round has its own multi-scale loss weights (paper Table 5: early rounds spread the
+weight over coarse scales, the last trains full resolution only), a length in epochs or
+optimizer steps, and a learning-rate policy. The learning rate restarts at ``lr`` at the
+start of every round and is multiplied by ``lr_decay`` every ``lr_decay_every`` epochs (or
+steps, for step-based rounds) — FADNet++'s SceneFlow policy halves it every 10 epochs.
+
+A schedule file::
+
+    optimizer: {betas: [0.9, 0.999], amsgrad: true}
+    rounds:
+      - {weights: [0.32, 0.16, 0.08, 0.04, 0.02, 0.01, 0.005], epochs: 20, lr: 1.0e-4}
+      - ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .atomic import atomic_write_text
+from .errors import SpecError
+
+#: Paper Table 5: loss weights of the seven scales (full resolution first) per round.
+PAPER_WEIGHTS = (
+    (0.32, 0.16, 0.08, 0.04, 0.02, 0.01, 0.005),
+    (0.6, 0.32, 0.08, 0.04, 0.02, 0.01, 0.005),
+    (0.8, 0.16, 0.04, 0.02, 0.01, 0.005, 0.0025),
+    (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+)
+
+
+@dataclass(frozen=True)
+class Round:
+    """One round: loss weights, a length (epochs or steps) and its learning-rate policy."""
+
+    weights: tuple[float, ...]
+    epochs: int | None = None
+    steps: int | None = None
+    lr: float = 1e-4
+    lr_decay: float = 0.5
+    lr_decay_every: int = 10
+
+    def length(self, steps_per_epoch: int) -> tuple[int, int]:
+        """(epochs, steps per epoch) of this round; a step-based round is one epoch long."""
+        if self.steps is not None:
+            return 1, self.steps
+        return int(self.epochs or 0), steps_per_epoch
+
+    def lr_at(self, epoch: int, step: int) -> float:
+        """Learning rate at ``epoch`` (0-based, within the round), or at ``step`` for step rounds."""
+        position = step if self.steps is not None else epoch
+        return self.lr * self.lr_decay ** (position // max(self.lr_decay_every, 1))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The rounds in order, plus the optimizer settings (Adam with AMSGrad, as released)."""
+
+    rounds: tuple[Round, ...]
+    betas: tuple[float, float] = (0.9, 0.999)
+    amsgrad: bool = True
+    weight_decay: float = 0.0
+    name: str = "custom"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "optimizer": {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay},
+            "rounds": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(r).items() if v is not None}
+                       for r in self.rounds],
+        }
+
+    def with_length(self, epochs: int | None = None, steps: int | None = None) -> "Schedule":
+        """Every round set to ``epochs`` epochs or ``steps`` steps (for ``--epochs``/``--steps``)."""
+        rounds = tuple(dataclasses.replace(r, epochs=epochs if steps is None else None, steps=steps) for r in self.rounds)
+        return dataclasses.replace(self, rounds=rounds)
+
+
+def sceneflow_schedule() -> Schedule:
+    """The paper's SceneFlow schedule: 20/20/20/30 epochs, lr 1e-4 halved every 10 epochs."""
+    epochs = (20, 20, 20, 30)
+    return Schedule(tuple(Round(w, epochs=e) for w, e in zip(PAPER_WEIGHTS, epochs)), name="sceneflow")
+
+
+def synthetic_schedule() -> Schedule:
+    """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
+
+    Step-based rounds with a larger learning rate (small models on small crops tolerate it),
+    halved every 150 steps; the last round is longer, as in the paper.
+    """
+    steps = (300, 300, 300, 400)
+    return Schedule(tuple(Round(w, steps=s, lr=1e-3, lr_decay_every=150) for w, s in zip(PAPER_WEIGHTS, steps)),
+                    name="synthetic")
+
+
+BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
+
+
+def _positive(source: str, key: str, value: Any, kind: type = int) -> Any:
+    ok = isinstance(value, kind) and not isinstance(value, bool) if kind is int else isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or value <= 0:
+        raise SpecError(f"{source}: {key}: expected a positive {'integer' if kind is int else 'number'}, got {value!r}")
+    return value
+
+
+def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
+    """Build and validate a schedule from parsed YAML."""
+    if not isinstance(data, Mapping) or "rounds" not in data:
+        raise SpecError(f"{source}: expected a mapping with 'rounds'")
+    unknown = set(data) - {"name", "optimizer", "rounds"}
+    if unknown:
+        raise SpecError(f"{source}: {sorted(unknown)[0]}: unknown key")
+    opt = data.get("optimizer") or {}
+    if not isinstance(opt, Mapping) or set(opt) - {"betas", "amsgrad", "weight_decay"}:
+        raise SpecError(f"{source}: optimizer: expected betas, amsgrad, weight_decay")
+    rounds = []
+    if not isinstance(data["rounds"], list) or not data["rounds"]:
+        raise SpecError(f"{source}: rounds: expected a non-empty list")
+    for i, raw in enumerate(data["rounds"]):
+        where = f"rounds[{i}]"
+        if not isinstance(raw, Mapping):
+            raise SpecError(f"{source}: {where}: expected a mapping")
+        extra = set(raw) - {f.name for f in dataclasses.fields(Round)}
+        if extra:
+            raise SpecError(f"{source}: {where}.{sorted(extra)[0]}: unknown key")
+        weights = raw.get("weights")
+        if not isinstance(weights, list) or len(weights) != 7 or not all(isinstance(w, (int, float)) and w >= 0 for w in weights):
+            raise SpecError(f"{source}: {where}.weights: expected 7 non-negative numbers (full resolution first)")
+        if ("epochs" in raw) == ("steps" in raw):
+            raise SpecError(f"{source}: {where}: give exactly one of epochs or steps")
+        length = {k: _positive(source, f"{where}.{k}", raw[k]) for k in ("epochs", "steps") if k in raw}
+        rate = {k: _positive(source, f"{where}.{k}", raw[k], float) for k in ("lr", "lr_decay") if k in raw}
+        if "lr_decay_every" in raw:
+            rate["lr_decay_every"] = _positive(source, f"{where}.lr_decay_every", raw["lr_decay_every"])
+        rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
+    betas = tuple(opt.get("betas", (0.9, 0.999)))
+    return Schedule(tuple(rounds), betas=betas, amsgrad=bool(opt.get("amsgrad", True)),
+                    weight_decay=float(opt.get("weight_decay", 0.0)), name=str(data.get("name", Path(source).stem)))
+
+
+def load_schedule(name_or_path: str) -> Schedule:
+    """A built-in schedule (``sceneflow``, ``synthetic``) or a schedule YAML file."""
+    if name_or_path in BUILTIN:
+        return BUILTIN[name_or_path]()
+    path = Path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such schedule file (built-in: {', '.join(BUILTIN)})") from None
+    except (OSError, yaml.YAMLError) as exc:
+        raise SpecError(f"{path}: cannot read schedule: {str(exc).splitlines()[0]}") from None
+    return schedule_from_dict(data, str(path))
+
+
+def dump_schedule(schedule: Schedule, path: str | Path) -> None:
+    atomic_write_text(path, yaml.safe_dump(schedule.to_dict(), sort_keys=False, default_flow_style=None))
