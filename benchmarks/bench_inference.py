@@ -45,7 +45,9 @@ def matmul_gflops(n: int = 2048, repeats: int = 10) -> float:
 
 def released_computation(model: fadnet_nas.FADNet) -> fadnet_nas.FADNet:
     """A copy of ``model`` that computes as the released code: NCHW, ConvTranspose2d iconvs."""
-    baseline = copy.deepcopy(model).set_memory_format(torch.contiguous_format)
+    baseline = copy.deepcopy(model)
+    baseline.inference_memory_format = torch.contiguous_format
+    baseline.set_memory_format(torch.contiguous_format)
     for layer in baseline.modules():
         if isinstance(layer, StrideOneTransposedConv):
             layer.forward = types.MethodType(nn.ConvTranspose2d.forward, layer)
