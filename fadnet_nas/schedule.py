@@ -25,6 +25,7 @@ import yaml
 
 from .atomic import atomic_write_text
 from .errors import SpecError
+from .yamlio import read_yaml
 
 #: Paper Table 5: loss weights of the seven scales (full resolution first) per round.
 PAPER_WEIGHTS = (
@@ -149,13 +150,9 @@ def load_schedule(name_or_path: str) -> Schedule:
     if name_or_path in BUILTIN:
         return BUILTIN[name_or_path]()
     path = Path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such schedule file (built-in: {', '.join(BUILTIN)})") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise SpecError(f"{path}: cannot read schedule: {str(exc).splitlines()[0]}") from None
-    return schedule_from_dict(data, str(path))
+    if not path.is_file() and path.suffix not in (".yaml", ".yml"):
+        raise SpecError(f"--schedule: {name_or_path!r} is neither a file nor a built-in schedule ({', '.join(BUILTIN)})")
+    return schedule_from_dict(read_yaml(path, "schedule"), str(path))
 
 
 def dump_schedule(schedule: Schedule, path: str | Path) -> None:

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from .errors import SpecError
+from .yamlio import read_yaml
 
 RATIO_PARAMS = ("encoder_ratio", "decoder_ratio")
 
@@ -100,12 +99,7 @@ def _domain(source: str, key: str, raw: Any) -> IntDomain:
 def load_space(path: str | Path) -> SearchSpace:
     """Load and validate a search-space file (see the module docstring for the format)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such space file") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise SpecError(f"{path}: cannot read space: {str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "space")
     source = str(path)
     if not isinstance(data, Mapping):
         raise SpecError(f"{source}: expected a mapping with name, base and params")

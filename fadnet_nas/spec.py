@@ -25,6 +25,7 @@ import yaml
 
 from .atomic import atomic_write_text
 from .errors import SpecError
+from .yamlio import read_yaml
 
 #: Base channels of the encoder levels 1/2, 1/4, 1/8, 1/16, 1/32, 1/64 (times E).
 DEFAULT_ENCODER_CHANNELS = (2, 4, 8, 16, 32, 64)
@@ -290,29 +291,13 @@ def resolve_space_path(name: str, base_dir: Path | None) -> Path:
     return candidates[0]
 
 
-def _read_yaml(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such spec file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: cannot read: {exc}") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise SpecError(f"{path}: invalid YAML{where}: {problem}") from None
-
-
 def load_spec(path: str | os.PathLike[str]) -> Spec:
     """Load and validate a spec file.
 
     >>> spec = load_spec("spaces/fadnet-s.yaml")  # doctest: +SKIP
     """
     path = Path(path)
-    return spec_from_dict(_read_yaml(path), source=str(path), base_dir=path.parent)
+    return spec_from_dict(read_yaml(path, "spec"), source=str(path), base_dir=path.parent)
 
 
 def dumps_spec(spec: Spec) -> str:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -116,6 +117,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"training {spec.name} ({spec.content_hash}) on {args.data} with the {schedule.name} schedule "
               f"({len(schedule.rounds)} rounds), crop {size[0]}x{size[1]}, batch {args.batch_size}x{world_size}, "
               f"{device}{', AMP' if trainer.amp else ''}; run folder {out}", flush=True)
+    def request_stop(signum: int, frame: object) -> None:
+        if trainer.stop_requested:  # a second Ctrl-C stops at once
+            raise KeyboardInterrupt
+        trainer.stop_requested = True
+        if rank == 0:
+            print("stopping after this step (Ctrl-C again to stop at once) ...", file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGINT, request_stop)
     try:
         summaries = trainer.run()
     except KeyboardInterrupt:

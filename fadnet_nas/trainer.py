@@ -193,6 +193,8 @@ class Trainer:
         self.skipped: list[str] = []
         self.main = config.rank == 0
         self.out = Path(config.out_dir)
+        #: set (e.g. by a SIGINT handler) to checkpoint and stop after the current step
+        self.stop_requested = False
 
     # checkpoints ---------------------------------------------------------------------------
     @property
@@ -317,6 +319,9 @@ class Trainer:
                 p.step += 1
                 p.global_step += 1
                 bar.update(1)
+                if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
+                    bar.close()
+                    raise KeyboardInterrupt
             bar.close()
             val = self.validate()
             self._log_epoch(losses, epes, val, spec_round.lr_at(p.epoch, max(p.step - 1, 0)))
