@@ -16,7 +16,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 if ! "$VENV/bin/python" -c "import torch" >/dev/null 2>&1; then
     echo "bootstrap: installing torch==2.13.0" >&2
-    "$VENV/bin/python" -m pip install --quiet "torch==2.13.0"
+    "$VENV/bin/python" -m pip install --quiet "torch==2.13.0" numpy 2>&1 | grep -v "^WARNING: Location" || true
 fi
 echo "bootstrap: installing fadnet-nas[$EXTRAS] (keeping torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)'))" >&2
 "$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]" 2>&1 | grep -v "^WARNING: Location" || true
