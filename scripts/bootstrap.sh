@@ -10,15 +10,18 @@ VENV=${VENV:-${1:-.venv}}
 PYTHON=${PYTHON:-python3}
 EXTRAS=${EXTRAS:-dev}
 
+# pip's own failures still fail the script; only its "Location ... is ignored" lines are dropped
+quiet_pip() { "$VENV/bin/python" -m pip --quiet "$@" 2> >(grep -v "^WARNING: Location" >&2); }
+
 if [ ! -x "$VENV/bin/python" ]; then
     echo "bootstrap: creating $VENV" >&2
     "$PYTHON" -m venv "$VENV"
 fi
 if ! "$VENV/bin/python" -c "import torch" >/dev/null 2>&1; then
     echo "bootstrap: installing torch==2.13.0" >&2
-    "$VENV/bin/python" -m pip install --quiet "torch==2.13.0" numpy 2>&1 | grep -v "^WARNING: Location" || true
+    quiet_pip install "torch==2.13.0" numpy
 fi
 echo "bootstrap: installing fadnet-nas[$EXTRAS] (keeping torch $("$VENV/bin/python" -c 'import torch; print(torch.__version__)'))" >&2
-"$VENV/bin/python" -m pip install --quiet -e ".[$EXTRAS]" 2>&1 | grep -v "^WARNING: Location" || true
+quiet_pip install -e ".[$EXTRAS]"
 "$VENV/bin/python" -c "import fadnet_nas, torch, fvcore, optuna, cv2" >/dev/null
 touch "$VENV/.fadnet-installed"
