@@ -4,6 +4,11 @@ Examples::
 
     python -m fadnet_nas.info --spec spaces/fadnet-s.yaml
     python -m fadnet_nas.info --spec fadnet-t --height 384 --width 768 --latency --json
+    python -m fadnet_nas.info --spec fadnet-s --device agx --latency     # predicted by a device profile
+
+``--device`` is a local torch device (latency is measured), the name of a built-in device
+profile (rtx2070, p40, t4, v100, tx2, agx) or a profile file (latency is predicted by the
+profile's model, see :mod:`fadnet_nas.profiles`).
 """
 
 from __future__ import annotations
@@ -15,10 +20,12 @@ from typing import Any, Sequence
 import torch
 
 from . import cli
+from .errors import FadnetError
 from .flops import count_macs
 from .latency import measure_latency
 from .model import build_model
 from .model.padding import InputPadder
+from .profiles import builtin_profile_names, is_profile_reference, resolve_profile
 from .spec import dumps_spec
 
 
@@ -26,8 +33,11 @@ def build_parser():  # noqa: ANN201
     p = cli.parser("python -m fadnet_nas.info", __doc__.split("\n\n")[0])
     cli.add_spec_argument(p)
     cli.add_size_arguments(p)
-    cli.add_device_argument(p)
-    p.add_argument("--latency", action="store_true", help="also measure the eval-mode latency on --device")
+    cli.add_device_argument(p, help_extra=(
+        "; or a device profile to predict latency with: a built-in name "
+        f"({', '.join(builtin_profile_names())}) or a profile YAML file (python -m fadnet_nas.profile writes one)"))
+    p.add_argument("--latency", action="store_true",
+                   help="also give the eval-mode latency on --device (measured on a torch device, predicted by a profile)")
     p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
     p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -58,8 +68,26 @@ def describe(spec_arg: str, height: int, width: int, device: str = "cpu", latenc
         "mac_counter": compute.counter,
         "activations": compute.activations,
     }
-    if latency:
-        target = cli.torch_device(device)
+    if latency and is_profile_reference(device):
+        profile = resolve_profile(device)
+        predicted = profile.predict_ms(spec, run_h, run_w)
+        result["latency"] = {
+            "source": "predicted", "profile": profile.name, "profile_file": str(profile.path),
+            "latency_ms": predicted, "median_ms": predicted, "height": run_h, "width": run_w,
+            "calibration_points": len(profile.points),
+            "loo_mape_percent": round(profile.loo_mape, 3) if profile.loo_errors else None,
+            "loo_max_abs_percent": round(100 * max(map(abs, profile.loo_errors)), 3) if profile.loo_errors else None,
+            "holdout_mape_percent": None if profile.holdout_mape is None else round(profile.holdout_mape, 3),
+            "device": profile.description,
+        }
+    elif latency:
+        try:
+            target = cli.torch_device(device)
+        except FadnetError as exc:
+            if "not a torch device" not in str(exc):
+                raise
+            raise FadnetError(f"{exc}, nor a device profile (built-in: {', '.join(builtin_profile_names())}; "
+                              "or a profile .yaml file)") from None
         report = measure_latency(model, run_h, run_w, target, warmup=warmup, repeats=repeats)
         result["latency"] = {**report.to_dict(), "source": "measured"}
     return result
@@ -74,7 +102,16 @@ def format_text(info: dict[str, Any], spec_yaml: str) -> str:
     lines.append(f"compute      {info['gmacs']:.2f} GMAC at {size}{padded} [{info['mac_counter']}; multiply-accumulates, G: {breakdown}]")
     if info["activations"] is not None:
         lines.append(f"activations  {info['activations'] / 1e6:.1f} M elements, {info['activations'] * 4 / 2**20:.0f} MiB at fp32 [fvcore: conv outputs]")
-    if "latency" in info:
+    if "latency" in info and info["latency"]["source"] == "predicted":
+        lat = info["latency"]
+        accuracy = [f"calibrated on {lat['calibration_points']} points"]
+        if lat["loo_mape_percent"] is not None:
+            accuracy.append(f"LOO error {lat['loo_mape_percent']:.1f} % mean, {lat['loo_max_abs_percent']:.1f} % max")
+        if lat["holdout_mape_percent"] is not None:
+            accuracy.append(f"held-out MAPE {lat['holdout_mape_percent']:.1f} %")
+        lines.append(f"latency      {lat['latency_ms']:.1f} ms, predicted by profile '{lat['profile']}' "
+                     f"({lat['profile_file']}; {', '.join(accuracy)})")
+    elif "latency" in info:
         lat = info["latency"]
         lines.append(
             f"latency      {lat['median_ms']:.1f} ms median, measured on {lat['device']} "

@@ -7,9 +7,8 @@ encoder_channels: [2, 4, 8, 16, 32, 64]   # levels 1/2 ... 1/64, times encoder_r
 decoder_channels: [32, 16, 8, 4, 2, 2]    # levels 1/32 ... 1/1, times decoder_ratio
 redir_channels: 2                         # conv_redir beside the correlation, times encoder_ratio
 correlation:
-  stride: 8                 # correlation after the 1/8 features
-  range: 40                 # max_disp // 8 + 16 displacements
-  provisioned_range: 66     # conv3_1 provisioned for 400 // 8 + 16, as released
+  stride: 8   # after the 1/8 features; range and provisioned_range are left derived:
+              # range = max_disp // 8 + 16 = 40, provisioned_range = 400 // 8 + 16 = 66 (as released)
 max_disp: 192
 block: residual             # Dual-ResBlock; "plain" gives the Dual-Conv (DispNetC/CRL) baseline
 input_channels: 3
