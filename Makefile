@@ -1,10 +1,10 @@
 # Two commands for a fresh machine (each bootstraps .venv when needed):
-#   make run    the main job on the embedded default
+#   make run    the main job on the embedded default (search, AGX profile, synthetic data, SQLite)
 #   make test   the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run test bench install clean
+.PHONY: run train test bench install clean
 
 $(VENV)/.fadnet-installed: pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) EXTRAS=dev bash scripts/bootstrap.sh
@@ -12,6 +12,9 @@ $(VENV)/.fadnet-installed: pyproject.toml scripts/bootstrap.sh
 install: $(VENV)/.fadnet-installed
 
 run: install
+	$(PY) -m fadnet_nas.search --budget-ms 66 --device agx
+
+train: install
 	$(PY) -m fadnet_nas.train --spec spaces/fadnet-t.yaml --out runs/fadnet-t-synthetic $(if $(wildcard runs/fadnet-t-synthetic/last.pth),--resume,)
 
 test: install

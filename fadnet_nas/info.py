@@ -134,6 +134,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     return cli.EXIT_OK
 
 
-if __name__ == "__main__":
+def console() -> None:
+    """Entry point of ``python -m fadnet_nas.info`` and the ``fadnet-info`` script."""
     torch.set_grad_enabled(False)
-    sys.exit(cli.run(main))
+    raise SystemExit(cli.run(main))
+
+
+if __name__ == "__main__":
+    console()

@@ -1,0 +1,185 @@
+"""Export a finished study: ``best.yaml``, the feasible Pareto front as named specs, a plot.
+
+- ``best.yaml`` — the most accurate feasible spec: a normal spec file (``train --spec`` takes it).
+- ``<prefix>-t.yaml, -s, -m, -++`` — four points of the feasible front spread evenly in latency,
+  fastest to most accurate (fewer if the front is smaller: the fastest is always ``-t``, the most
+  accurate ``-++``), or with ``tiers`` one ``<prefix>-<T>ms.yaml`` per latency tier: the most
+  accurate front point within T ms.
+- ``pareto.png`` — Optuna's matplotlib Pareto plot, infeasible trials marked.
+
+Each spec file starts with YAML comments naming the study, trial, EPE, latency and device
+(spec files reject unknown keys, so provenance stays in comments and the files stay loadable).
+Feasible means every stored constraint <= 0 (``latency_ms <= budget``); specs that appear in
+several trials (cache hits) count once.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from ..atomic import atomic_save, atomic_write_text
+from ..errors import FadnetError
+from ..spec import Spec, dumps_spec, spec_from_dict
+
+DEFAULT_SUFFIXES = ("t", "s", "m", "++")
+
+
+class NoFeasibleCandidate(FadnetError):
+    """No trial of the study meets the latency budget."""
+
+
+@dataclass
+class ExportResult:
+    best: Path | None
+    variants: list[tuple[str, Path, FrozenTrial]] = field(default_factory=list)
+    plot: Path | None = None
+    front: list[FrozenTrial] = field(default_factory=list)
+
+
+def feasible(trial: FrozenTrial) -> bool:
+    return all(v <= 0 for v in trial.constraints.values())
+
+
+def pareto_front(study: optuna.Study) -> list[FrozenTrial]:
+    """Feasible non-dominated COMPLETE trials, one per spec, fastest first."""
+    unique: dict[str, FrozenTrial] = {}
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if feasible(trial) and trial.values is not None:
+            unique.setdefault(trial.user_attrs.get("content_hash", str(trial.number)), trial)
+    points = list(unique.values())
+    front = [t for t in points if not any(
+        o.values[0] <= t.values[0] and o.values[1] <= t.values[1] and tuple(o.values) != tuple(t.values)
+        for o in points)]
+    # equal points: keep the first trial
+    seen, result = set(), []
+    for t in sorted(front, key=lambda t: (t.values[1], t.values[0], t.number)):
+        if tuple(t.values) not in seen:
+            seen.add(tuple(t.values))
+            result.append(t)
+    return result
+
+
+def _spread(front: Sequence[FrozenTrial], count: int) -> list[FrozenTrial]:
+    """``count`` front points evenly spread in latency, endpoints included, fastest first."""
+    if len(front) <= count:
+        return list(front)
+    lo, hi = front[0].values[1], front[-1].values[1]
+    chosen: list[FrozenTrial] = []
+    for i in range(count):
+        target = lo + (hi - lo) * i / (count - 1)
+        options = [t for t in front if t not in chosen]
+        chosen.append(min(options, key=lambda t: abs(t.values[1] - target)))
+    return sorted(chosen, key=lambda t: t.values[1])
+
+
+def _suffixes(n: int) -> tuple[str, ...]:
+    return {1: ("++",), 2: ("t", "++"), 3: ("t", "m", "++")}.get(n, DEFAULT_SUFFIXES)
+
+
+def spec_of(trial: FrozenTrial, name: str | None = None) -> Spec:
+    spec = spec_from_dict(trial.user_attrs["spec"], source=f"trial {trial.number}: spec")
+    return spec.replace(name=name) if name else spec
+
+
+def _provenance(study: optuna.Study, trial: FrozenTrial, role: str) -> str:
+    a = trial.user_attrs
+    settings = study.user_attrs.get("settings", {})
+    lines = [
+        f"{role}, exported from Optuna study {study.study_name!r}, trial #{trial.number}",
+        f"EPE {trial.values[0]:.4f} (accuracy proxy: {settings.get('proxy', {})})",
+        f"latency {a.get('latency_ms', float('nan')):.2f} ms, {a.get('latency_source', '?')} on {a.get('device', '?')} "
+        f"at {a.get('resolution', '?')} (budget {settings.get('budget_ms', '?')} ms)",
+        f"{a.get('gmacs', float('nan')):.2f} GMACs, {a.get('params_m', float('nan')):.2f} M parameters",
+    ]
+    return "".join(f"# {line}\n" for line in lines)
+
+
+def _write_spec(study: optuna.Study, trial: FrozenTrial, path: Path, name: str, role: str) -> None:
+    atomic_write_text(path, _provenance(study, trial, role) + dumps_spec(spec_of(trial, name)))
+
+
+def fastest_message(study: optuna.Study) -> str:
+    """The 'no candidate meets the budget' message, with the fastest candidate's latency."""
+    settings = study.user_attrs.get("settings", {})
+    priced = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED))
+              if "latency_ms" in t.user_attrs]
+    budget = settings.get("budget_ms", "?")
+    if not priced:
+        return f"study {study.study_name!r} has no finished trial yet; nothing to export"
+    fastest = min(priced, key=lambda t: t.user_attrs["latency_ms"])
+    a = fastest.user_attrs
+    return (f"no candidate meets the {budget} ms budget on {a.get('device')}: the fastest of {len(priced)} trials, "
+            f"#{fastest.number} {fastest.params}, takes {a['latency_ms']:.1f} ms ({a.get('latency_source')}) at "
+            f"{a.get('resolution')}; raise --budget-ms or search smaller ratios")
+
+
+def plot_front(study: optuna.Study, path: Path) -> None:
+    """Optuna's matplotlib Pareto plot (infeasible trials marked), written as PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ax = optuna.visualization.matplotlib.plot_pareto_front(
+            study, target_names=["EPE", "latency_ms"],
+            constraints_func=lambda t: [max(t.constraints.values())] if t.constraints else [0.0])
+    settings = study.user_attrs.get("settings", {})
+    ax.set_title(f"{study.study_name}: budget {settings.get('budget_ms', '?')} ms on {settings.get('device', '?')}")
+    buffer = io.BytesIO()
+    ax.figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    plt.close(ax.figure)
+    atomic_save(path, lambda f: f.write(buffer.getvalue()))
+
+
+def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,
+                 plot: bool = True) -> ExportResult:
+    """Write best.yaml, the named front and the plot under ``out``; raises if nothing is feasible."""
+    out = Path(out)
+    front = pareto_front(study)
+    if not front:
+        raise NoFeasibleCandidate(fastest_message(study))
+    result = ExportResult(best=out / "best.yaml", front=front)
+    best = min(front, key=lambda t: (t.values[0], t.values[1]))
+    _write_spec(study, best, result.best, f"{prefix}-best", "Most accurate feasible spec")
+    if tiers:
+        for tier in sorted(tiers):
+            within = [t for t in front if t.values[1] <= tier]
+            if not within:
+                print(f"warning: tier {tier:g} ms: no feasible candidate is that fast; no file written")
+                continue
+            trial = min(within, key=lambda t: t.values[0])
+            name = f"{prefix}-{tier:g}ms"
+            path = out / f"{name}.yaml"
+            _write_spec(study, trial, path, name, f"Latency tier {tier:g} ms")
+            result.variants.append((name, path, trial))
+    else:
+        chosen = _spread(front, len(DEFAULT_SUFFIXES))
+        for suffix, trial in zip(_suffixes(len(chosen)), chosen):
+            name = f"{prefix}-{suffix}"
+            path = out / f"{name}.yaml"
+            _write_spec(study, trial, path, name, f"Pareto variant {name}")
+            result.variants.append((name, path, trial))
+    if plot:
+        result.plot = out / "pareto.png"
+        plot_front(study, result.plot)
+    return result
+
+
+def front_table(front: Sequence[FrozenTrial]) -> str:
+    """The feasible Pareto front as a text table, fastest first."""
+    lines = [f"{'trial':>5} {'E':>3} {'D':>3} {'EPE':>8} {'latency ms':>10} {'source':>9} {'GMACs':>8} {'params M':>8}"]
+    for t in front:
+        a = t.user_attrs
+        spec = a.get("spec", {})
+        lines.append(f"{t.number:5d} {spec.get('encoder_ratio', '?'):>3} {spec.get('decoder_ratio', '?'):>3} "
+                     f"{t.values[0]:8.3f} {t.values[1]:10.2f} {a.get('latency_source', '?'):>9} "
+                     f"{a.get('gmacs', float('nan')):8.2f} {a.get('params_m', float('nan')):8.2f}")
+    return "\n".join(lines)

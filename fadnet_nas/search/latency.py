@@ -1,0 +1,55 @@
+"""The latency of a candidate on the target device: the only place that reads ``--device``.
+
+``--device`` is a local torch device (``cpu``, ``cuda``, ``cuda:N``: the model is **measured**
+here with :func:`fadnet_nas.latency.measure_latency`, median of repeated synchronised runs) or
+a device profile (a built-in name such as ``agx`` or a profile YAML: the latency is
+**predicted** by the profile's per-layer model, :mod:`fadnet_nas.profiles`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..cli import torch_device
+from ..latency import measure_latency
+from ..model import build_model
+from ..profiles import is_profile_reference, resolve_profile
+from ..spec import Spec
+
+
+@dataclass(frozen=True)
+class LatencyResult:
+    """Latency of one spec at one resolution; ``spread_ms`` is (p10, p90) when measured."""
+
+    latency_ms: float
+    source: str  # "measured" | "predicted"
+    device: str  # torch device, or "profile:<name>"
+    spread_ms: tuple[float, float] | None = None
+
+
+def _padded(value: int) -> int:
+    return -(-value // 64) * 64
+
+
+def device_label(device_arg: str) -> str:
+    """What the study records as ``device`` for ``--device device_arg`` (validates it)."""
+    if is_profile_reference(device_arg):
+        return f"profile:{resolve_profile(device_arg).name}"
+    return str(torch_device(device_arg))
+
+
+def latency_for(spec: Spec, device_arg: str, height: int, width: int, warmup: int = 2,
+                repeats: int = 5) -> LatencyResult:
+    """Latency of ``spec`` at ``height x width`` (padded to multiples of 64) on ``device_arg``.
+
+    >>> import fadnet_nas
+    >>> latency_for(fadnet_nas.variant("fadnet-t"), "agx", 576, 960).source  # doctest: +SKIP
+    'predicted'
+    """
+    h, w = _padded(height), _padded(width)
+    if is_profile_reference(device_arg):
+        profile = resolve_profile(device_arg)
+        return LatencyResult(profile.predict_ms(spec, h, w), "predicted", f"profile:{profile.name}")
+    device = torch_device(device_arg)
+    report = measure_latency(build_model(spec), h, w, device, warmup=warmup, repeats=repeats)
+    return LatencyResult(report.median_ms, "measured", str(device), (report.p10_ms, report.p90_ms))

@@ -1,0 +1,162 @@
+"""One trial of the search: sample a spec, reuse a cached result or price and train it.
+
+What a trial stores (user attributes): ``content_hash``, ``spec`` (the spec as a dict),
+``latency_ms``, ``latency_source`` (measured | predicted), ``device``, ``resolution``,
+``gflops`` (**GMACs**, fvcore's multiply-accumulate convention, like the rest of the project;
+also stored as ``gmacs``), ``params_m``, ``status`` and ``worker``. Its values are
+(EPE, latency_ms) and its constraint is ``latency_ms - budget_ms`` (feasible when <= 0).
+
+- **Trained** (``status: trained``, ``trained: true``): latency within ``prune_factor x budget``;
+  the proxy EPE is real. Over-budget ones in that margin are COMPLETE and infeasible, so the
+  dashboard draws them grey and ``study.best_trials`` leaves them out.
+- **Over budget** (``status: over-budget``): latency above ``prune_factor x budget``: recorded
+  **PRUNED**, with its real latency and constraint but no values, never trained. An EPE
+  placeholder would be a number nobody measured: it would be plotted on the dashboard and
+  could end up in an export, so the trial carries no objective values at all.
+- **Cached** (``status: cached``, ``cached_from: N``): a spec whose content hash already has a
+  COMPLETE (or over-budget PRUNED) trial in the study gets that trial's values and attributes;
+  nothing is trained or measured again. A spec that another worker is evaluating right now (a
+  RUNNING trial with the same hash and a lower number) is waited for, then reused; if that
+  worker died (its trial turns FAIL through the heartbeat), this trial evaluates the spec itself.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import optuna
+from optuna.storages._heartbeat import is_heartbeat_enabled
+from optuna.trial import FrozenTrial, Trial, TrialState
+
+from ..costs import spec_costs
+from ..model import build_model
+from ..space import SearchSpace
+from ..spec import Spec
+from .latency import latency_for
+from .proxy import ProxyConfig, proxy_epe
+
+CONSTRAINT_KEY = "latency_over_budget_ms"
+#: The system attribute optuna-dashboard 0.21 reads (Optuna 5 writes ``constraints:<key>``).
+DASHBOARD_CONSTRAINTS_ATTR = "constraints"
+_COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
+                 "latency_p10_ms", "latency_p90_ms", "epe")
+
+
+def _padded(value: int) -> int:
+    return -(-value // 64) * 64
+
+
+def set_latency_constraint(trial: Trial, value: float) -> None:
+    """Record ``latency - budget`` where both Optuna 5 and optuna-dashboard 0.21 read it."""
+    trial.set_constraint(CONSTRAINT_KEY, value)
+    trial.study._storage.set_trial_system_attr(trial._trial_id, DASHBOARD_CONSTRAINTS_ATTR, [float(value)])
+
+
+@dataclass
+class SearchObjective:
+    """The callable handed to ``study.optimize``; returns (EPE, latency_ms)."""
+
+    space: SearchSpace
+    base: Spec
+    budget_ms: float
+    device_arg: str
+    height: int
+    width: int
+    proxy: ProxyConfig
+    prune_factor: float = 1.2
+    name_prefix: str = "search"
+    poll_s: float = 1.0
+    log: Callable[[str], None] = print
+
+    def spec_for(self, trial: Trial) -> Spec:
+        changes = {}
+        for key, domain in self.space.params.items():
+            if domain.choices is not None:
+                changes[key] = trial.suggest_categorical(key, list(domain.choices))
+            else:
+                changes[key] = trial.suggest_int(key, domain.low, domain.high, step=domain.step)
+        e, d = changes.get("encoder_ratio", self.base.encoder_ratio), changes.get("decoder_ratio", self.base.decoder_ratio)
+        return self.base.replace(name=f"{self.name_prefix}-e{e}d{d}", **changes)
+
+    # cache -------------------------------------------------------------------------------
+    def _same_spec(self, trial: Trial, content_hash: str) -> tuple[FrozenTrial | None, FrozenTrial | None]:
+        """(a finished trial with this hash, an earlier RUNNING trial with it) in the study."""
+        done = running = None
+        for other in trial.study.get_trials(deepcopy=False):
+            if other.number == trial.number or other.user_attrs.get("content_hash") != content_hash:
+                continue
+            finished = other.state == TrialState.COMPLETE or (
+                other.state == TrialState.PRUNED and other.user_attrs.get("status") == "over-budget")
+            if finished and done is None:
+                done = other
+            elif other.state == TrialState.RUNNING and other.number < trial.number and running is None:
+                running = other
+        return done, running
+
+    def _cached(self, trial: Trial, content_hash: str) -> FrozenTrial | None:
+        while True:
+            done, running = self._same_spec(trial, content_hash)
+            if done is not None or running is None:
+                return done
+            # Another worker evaluates this spec: wait for it rather than train it twice. A dead
+            # worker's trial turns FAIL once its heartbeat is stale; then we evaluate it ourselves.
+            time.sleep(self.poll_s)
+            if is_heartbeat_enabled(trial.study._storage):
+                optuna.storages.fail_stale_trials(trial.study)
+
+    def _reuse(self, trial: Trial, source: FrozenTrial) -> tuple[float, float]:
+        for key in _COPIED_ATTRS:
+            if key in source.user_attrs:
+                trial.set_user_attr(key, source.user_attrs[key])
+        trial.set_user_attr("status", "cached")
+        trial.set_user_attr("cached_from", source.number)
+        latency = float(source.user_attrs["latency_ms"])
+        set_latency_constraint(trial, latency - self.budget_ms)
+        self.log(f"trial {trial.number}: {trial.params} is trial {source.number}'s spec; reused its result")
+        if source.state == TrialState.PRUNED:
+            raise optuna.TrialPruned(f"over budget (cached from trial {source.number})")
+        epe, latency_value = source.values
+        return float(epe), float(latency_value)
+
+    # the trial ---------------------------------------------------------------------------
+    def __call__(self, trial: Trial) -> tuple[float, float]:
+        spec = self.spec_for(trial)
+        content_hash = spec.content_hash
+        trial.set_user_attr("content_hash", content_hash)  # first: other workers look for it
+        trial.set_user_attr("spec", spec.to_dict())
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        cached = self._cached(trial, content_hash)
+        if cached is not None:
+            return self._reuse(trial, cached)
+
+        latency = latency_for(spec, self.device_arg, self.height, self.width)
+        costs = spec_costs(spec, _padded(self.height), _padded(self.width))
+        params = sum(p.numel() for p in build_model(spec).parameters())
+        trial.set_user_attr("latency_ms", latency.latency_ms)
+        trial.set_user_attr("latency_source", latency.source)
+        trial.set_user_attr("device", latency.device)
+        trial.set_user_attr("resolution", f"{self.height}x{self.width}")
+        trial.set_user_attr("gflops", costs.macs / 1e9)
+        trial.set_user_attr("gmacs", costs.macs / 1e9)
+        trial.set_user_attr("params_m", params / 1e6)
+        if latency.spread_ms is not None:
+            trial.set_user_attr("latency_p10_ms", latency.spread_ms[0])
+            trial.set_user_attr("latency_p90_ms", latency.spread_ms[1])
+        set_latency_constraint(trial, latency.latency_ms - self.budget_ms)
+
+        if latency.latency_ms > self.prune_factor * self.budget_ms:
+            trial.set_user_attr("status", "over-budget")
+            self.log(f"trial {trial.number}: {trial.params} {latency.latency_ms:.1f} ms ({latency.source}) is over "
+                     f"{self.prune_factor:g} x the {self.budget_ms:g} ms budget; recorded without training (pruned)")
+            raise optuna.TrialPruned("over budget")
+
+        trial.set_user_attr("status", "training")
+        epe = proxy_epe(spec, self.proxy)
+        trial.set_user_attr("epe", epe)
+        trial.set_user_attr("status", "trained")
+        trial.set_user_attr("trained", True)
+        return epe, latency.latency_ms

@@ -1,0 +1,67 @@
+"""The accuracy proxy: the four-round schedule compressed to a few steps, then validation EPE.
+
+Every candidate is trained from the same seed on the same batches (the trainer's batches are a
+function of seed, round and step), so the proxy EPE is a deterministic function of the spec:
+that is what makes caching by content hash sound. No checkpoints are written.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+
+from ..data import EvalTransform, SyntheticConfig, build_dataset
+from ..evaluation import evaluate
+from ..schedule import load_schedule
+from ..spec import Spec
+from ..trainer import TrainConfig, Trainer
+
+
+@dataclass(frozen=True)
+class ProxyConfig:
+    """How candidates are trained for the proxy (defaults: the ``python -m fadnet_nas.search`` ones)."""
+
+    steps: int = 6  # per round, four rounds
+    crop: tuple[int, int] = (64, 128)
+    batch_size: int = 2
+    train_samples: int = 32
+    val_samples: int = 4
+    data: str = "synthetic"
+    schedule: str = "synthetic"
+    device: str = "cpu"
+    seed: int = 0
+
+
+class _ProxyTrainer(Trainer):
+    """A trainer that keeps nothing on disk: the proxy needs the weights only in memory."""
+
+    def save(self) -> None:
+        return None
+
+    def _log_epoch(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003 - the search prints its own table
+        return None
+
+
+def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
+    """Validation EPE of ``spec`` after ``4 x config.steps`` training steps.
+
+    >>> import fadnet_nas
+    >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
+    """
+    h, w = config.crop
+    synthetic = SyntheticConfig(h, w)
+    name = config.data if ":" in config.data or config.data != "synthetic" else f"synthetic:{config.train_samples}"
+    train = build_dataset(name, "train", synthetic=synthetic, seed=config.seed)
+    val_name = name if config.data != "synthetic" else f"synthetic:{config.val_samples}"
+    val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=config.seed)
+    schedule = load_schedule(config.schedule).with_length(steps=config.steps)
+    with tempfile.TemporaryDirectory(prefix="fadnet-proxy-") as out:
+        train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=out, batch_size=config.batch_size,
+                                   crop_size=config.crop, device=config.device, seed=config.seed,
+                                   val_samples=config.val_samples, progress=False,
+                                   data_name=config.data.split(":")[0])
+        trainer = _ProxyTrainer(train_config, train, None)
+        trainer.run()
+        result = evaluate(trainer.module, val, train_config.data_name, trainer.device, spec.max_disp,
+                          max_samples=config.val_samples)
+    return float(result.all.epe)

@@ -1,0 +1,151 @@
+"""The study: storage with heartbeats, the sampler, and the loop that fills the study.
+
+``--trials N`` is the size of the study, not of one worker's share: every worker stops once the
+study holds N finished (COMPLETE or PRUNED) trials, so several workers on one storage fill it
+together, and rerunning an interrupted command resumes it. A worker also *drains* before it
+exits: while other workers' trials are RUNNING it waits, failing stale ones (a killed worker's
+trial becomes FAIL once its heartbeat is older than the grace period) and running the WAITING
+retries that :class:`optuna.storages.RetryHeartbeatStaleTrialCallback` enqueues for them, so
+a killed worker loses nothing.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.study import MaxTrialsCallback
+from optuna.trial import TrialState
+
+from ..errors import FadnetError
+from ..space import SearchSpace
+from .objective import SearchObjective
+
+SAMPLERS = ("tpe", "random", "grid", "nsga2")
+METRIC_NAMES = ["EPE", "latency_ms"]
+FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """What makes a study's results comparable: stored on the study, checked on resume."""
+
+    budget_ms: float
+    device: str
+    resolution: str
+    space: str
+    proxy: dict[str, Any]
+    prune_factor: float
+
+    def to_attrs(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def make_storage(url: str, heartbeat_interval: int = 10, grace_period: int = 30, max_retry: int = 3) -> RDBStorage:
+    """An RDB storage (SQLite, PostgreSQL, MySQL URL) with heartbeats and stale-trial retries."""
+    if "://" not in url:
+        raise FadnetError(f"--storage: {url!r} is not a database URL (e.g. sqlite:///studies/fadnet.db, "
+                          "postgresql+psycopg2://user@host/db)")
+    if url.startswith("sqlite:///"):
+        path = url[len("sqlite:///"):]
+        if path and path != ":memory:":
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        try:
+            return RDBStorage(url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
+                              heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry))
+        except ImportError as exc:
+            raise FadnetError(f"--storage: {url}: the database driver is missing ({exc}); "
+                              "for PostgreSQL: pip install -e .[distributed]") from None
+        except Exception as exc:  # sqlalchemy's connection errors are many classes
+            raise FadnetError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
+
+
+def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samplers.BaseSampler:
+    """The sampler named ``name``; the default ``tpe`` is multivariate TPE with a constant liar.
+
+    Why TPE for the default: the space is small (two integers, 256 points) and a trial costs a
+    training run, so the search gets tens of trials, not hundreds. NSGA-II needs several
+    generations of a population to beat random sampling; multivariate TPE models E and D
+    jointly from the first ten trials on, handles multi-objective studies (MOTPE) and reads the
+    latency constraint (c-TPE: infeasible trials go to the "bad" density), and the constant
+    liar keeps parallel workers from sampling the same spec at once.
+    """
+    if name == "tpe":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.TPESampler(multivariate=True, constant_liar=True, seed=seed,
+                                              n_startup_trials=6)
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if name == "grid":
+        grid = {key: list(domain.values()) for key, domain in space.params.items()}
+        return optuna.samplers.GridSampler(grid, seed=seed)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=8)
+    raise FadnetError(f"--sampler: {name!r} is not one of {', '.join(SAMPLERS)}")
+
+
+def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSampler,
+               settings: SearchSettings) -> optuna.Study:
+    """Create the study or resume it; a study run with other settings is refused."""
+    study = optuna.create_study(storage=storage, study_name=name, sampler=sampler,
+                                directions=["minimize", "minimize"], load_if_exists=True)
+    stored = study.user_attrs.get("settings")
+    wanted = settings.to_attrs()
+    if stored is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names(METRIC_NAMES)
+        study.set_user_attr("settings", wanted)
+    elif stored != wanted:
+        diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
+        raise FadnetError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
+                          f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name")
+    return study
+
+
+def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
+    return len(study.get_trials(deepcopy=False, states=states))
+
+
+def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None,
+               progress: bool = True) -> None:
+    """Fill ``study`` up to ``n_trials`` finished trials, then drain (see the module docstring)."""
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+
+    def remaining() -> float | None:
+        return None if deadline is None else max(0.0, deadline - time.monotonic())
+
+    stop_at = MaxTrialsCallback(n_trials, states=FINISHED)
+    interval = objective.poll_s
+    first = True
+    while True:
+        left = n_trials - _count(study, FINISHED)
+        waiting = _count(study, (TrialState.WAITING,))
+        if left > 0 or waiting:
+            if remaining() == 0.0:
+                return
+            study.optimize(objective, n_trials=max(left, waiting), timeout=remaining(),
+                           callbacks=[stop_at] if left > 0 else None,
+                           show_progress_bar=progress and first, gc_after_trial=True)
+            first = False
+            if left <= 0:
+                continue
+        # drain: trials of other (possibly dead) workers
+        if not study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
+            if _count(study, FINISHED) >= n_trials:
+                return
+            continue
+        if remaining() == 0.0:
+            return
+        time.sleep(interval)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)

@@ -1,0 +1,147 @@
+"""The search CLI end to end on tiny spaces: study, cache, constraints, export, dashboard, workers."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import urllib.request
+import uuid
+from pathlib import Path
+from wsgiref.simple_server import WSGIRequestHandler, make_server
+
+import optuna
+import pytest
+
+import fadnet_nas
+from fadnet_nas.profiles import resolve_profile
+from fadnet_nas.search.cli import export_main, search_main
+from fadnet_nas.variants import spaces_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+# E=2,D=1 ~43.5 ms, E=1,D=1 ~39.3 ms, E=2,D=2 ~47.7 ms predicted on agx at 576x960
+BUDGET_MS = 46
+
+
+def _space(tmp_path: Path, encoder=(1, 2), decoder=(1, 2)) -> Path:
+    path = tmp_path / "tiny.yaml"
+    path.write_text(f"name: tiny\nbase: {spaces_dir() / 'fadnet++.yaml'}\nparams:\n"
+                    f"  encoder_ratio: {{choices: {list(encoder)}}}\n  decoder_ratio: {{choices: {list(decoder)}}}\n")
+    return path
+
+
+def _search(tmp_path: Path, *extra: str, budget=BUDGET_MS, space: Path | None = None) -> tuple[int, str]:
+    args = ["--quick", "--budget-ms", str(budget), "--device", "agx", "--space", str(space or _space(tmp_path)),
+            "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--out", str(tmp_path / "studies"), "--no-progress",
+            "--study-name", "s", *extra]
+    return fadnet_nas.cli.run(search_main, args), ""
+
+
+def _study(tmp_path: Path) -> optuna.Study:
+    return optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 'fadnet.db'}")
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("quick")
+    code, _ = _search(tmp_path, "--sampler", "grid", "--trials", "4")
+    return tmp_path, code
+
+
+def test_quick_search_writes_study_best_variants_and_plot(quick_study):
+    tmp_path, code = quick_study
+    assert code == 0
+    out = tmp_path / "studies"
+    best = fadnet_nas.load_spec(out / "best.yaml")
+    assert "trial #" in (out / "best.yaml").read_text().splitlines()[0]
+    assert (out / "pareto.png").stat().st_size > 1000
+    variants = sorted(out.glob("agx-46ms-*.yaml"))
+    assert variants and all(fadnet_nas.load_spec(v) for v in variants)
+    study = _study(tmp_path)
+    assert study.metric_names == ["EPE", "latency_ms"]
+    for trial in study.trials:
+        for key in ("latency_ms", "latency_source", "device", "resolution", "gflops", "params_m", "content_hash", "spec"):
+            assert key in trial.user_attrs, key
+    # the best spec's predicted AGX latency is within the budget
+    assert resolve_profile("agx").predict_ms(best, 576, 960) <= BUDGET_MS
+    # an over-budget trained trial is infeasible for Optuna and carries the dashboard's attribute
+    over = [t for t in study.trials if t.user_attrs["latency_ms"] > BUDGET_MS]
+    assert over and all(t.system_attrs["constraints"][0] > 0 for t in over)
+    assert all(t.user_attrs["latency_ms"] <= BUDGET_MS for t in study.best_trials)
+
+
+def test_reexport_with_tiers(quick_study, tmp_path):
+    study_dir, _ = quick_study
+    code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{study_dir / 'fadnet.db'}", "--study-name", "s",
+                                            "--out", str(tmp_path), "--tiers", "40,45", "--names", "tier"])
+    assert code == 0
+    assert fadnet_nas.load_spec(tmp_path / "tier-40ms.yaml").encoder_ratio == 1
+    assert (tmp_path / "best.yaml").is_file()
+
+
+def test_same_spec_is_trained_once(tmp_path):
+    space = _space(tmp_path, encoder=(1,), decoder=(1,))
+    code, _ = _search(tmp_path, "--trials", "3", "--sampler", "random", space=space)
+    assert code == 0
+    trials = _study(tmp_path).trials
+    assert len(trials) == 3
+    assert sum(bool(t.user_attrs.get("trained")) for t in trials) == 1
+    assert [t.user_attrs["status"] for t in trials[1:]] == ["cached", "cached"]
+    assert len({tuple(t.values) for t in trials}) == 1
+
+
+def test_impossible_budget_reports_fastest_and_writes_no_best(tmp_path, capsys):
+    code, _ = _search(tmp_path, "--trials", "4", "--sampler", "grid", budget=5)
+    assert code == 1
+    out = capsys.readouterr().out
+    assert "no candidate meets the 5.0 ms budget" in out and "39.3 ms" in out
+    assert not (tmp_path / "studies" / "best.yaml").exists()
+    assert all(t.state == optuna.trial.TrialState.PRUNED for t in _study(tmp_path).trials)
+
+
+def test_bad_space_file_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nbase: fadnet++.yaml\nparams:\n  encoder_ratios: {low: 1, high: 4}\n")
+    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", "--space", str(bad),
+                           "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and "encoder_ratios" in lines[0]
+
+
+class _Quiet(WSGIRequestHandler):
+    def log_message(self, *args):  # noqa: ANN002
+        pass
+
+
+def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
+    optuna_dashboard = pytest.importorskip("optuna_dashboard")
+    tmp_path, _ = quick_study
+    app = optuna_dashboard.wsgi(f"sqlite:///{tmp_path / 'fadnet.db'}")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = make_server("127.0.0.1", port, app, handler_class=_Quiet)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        def get(path: str):
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=30) as r:
+                return json.loads(r.read())
+        studies = get("/api/studies")["study_summaries"]
+        study_id = next(s["study_id"] for s in studies if s["study_name"] == "s")
+        detail = get(f"/api/studies/{study_id}")
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert detail["objective_names"] == ["EPE", "latency_ms"]  # axis names
+    trials = detail["trials"]
+    over = [t for t in trials if any(a["key"] == "latency_ms" and float(a["value"]) > BUDGET_MS for a in t["user_attrs"])
+            and t["state"] == "Complete"]
+    assert over, "the quick study should hold a trained over-budget trial"
+    assert all(t["constraints"] and t["constraints"][0] > 0 for t in over)
+    feasible = [t for t in trials if t["state"] == "Complete" and t["constraints"][0] <= 0]
+    assert feasible
