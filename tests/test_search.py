@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import signal
+import time
 import os
 import socket
 import subprocess
@@ -145,3 +147,79 @@ def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
     assert all(t["constraints"] and t["constraints"][0] > 0 for t in over)
     feasible = [t for t in trials if t["state"] == "Complete" and t["constraints"][0] <= 0]
     assert feasible
+
+
+# ---- several workers on one PostgreSQL study --------------------------------------------------
+
+POSTGRES_URL = os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
+
+
+def _postgres_or_skip() -> None:
+    import sqlalchemy
+
+    try:
+        with sqlalchemy.create_engine(POSTGRES_URL).connect():
+            pass
+    except Exception as exc:  # no server, no driver, refused: all mean "cannot run this here"
+        reason = f"no PostgreSQL answers at {POSTGRES_URL} ({type(exc).__name__}); set FADNET_TEST_POSTGRES"
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+
+
+def test_a_killed_worker_loses_nothing_and_no_spec_is_trained_twice(tmp_path):
+    import optuna
+
+    _postgres_or_skip()
+    name = f"worker-kill-{uuid.uuid4().hex[:8]}"
+    args = ["fadnet_nas.search", "--budget-ms", "150", "--device", "agx", "--quick", "--trials", "8",
+            "--sampler", "random", "--storage", POSTGRES_URL, "--study-name", name,
+            "--heartbeat-interval", "1", "--grace-period", "3", "--no-progress"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    workers = [subprocess.Popen([sys.executable, "-m", *args, "--seed", str(seed), "--out", str(tmp_path / f"w{seed}")],
+                                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+               for seed in (1, 2)]
+    victim = workers[0]
+    try:
+        study = None
+        deadline = time.time() + 240
+        killed_trial = None
+        while killed_trial is None and time.time() < deadline and victim.poll() is None:
+            try:
+                study = study or optuna.load_study(study_name=name, storage=POSTGRES_URL)
+            except KeyError:  # not created yet
+                time.sleep(0.2)
+                continue
+            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+                if t.user_attrs.get("worker", "").endswith(f":{victim.pid}") and t.user_attrs.get("status") is None:
+                    os.kill(victim.pid, signal.SIGKILL)
+                    killed_trial = t.number
+                    break
+            time.sleep(0.05)
+        if killed_trial is None:
+            pytest.skip("the first worker finished its trials before one could be caught running")
+        victim.wait(timeout=30)
+        survivor_output, _ = workers[1].communicate(timeout=300)
+        assert workers[1].returncode == 0, survivor_output[-3000:]
+
+        trials = optuna.load_study(study_name=name, storage=POSTGRES_URL).get_trials(deepcopy=False)
+        by_number = {t.number: t for t in trials}
+        killed = by_number[killed_trial]
+        assert killed.state == optuna.trial.TrialState.FAIL  # failed through its stale heartbeat
+        finished = [t for t in trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)]
+        assert len(finished) >= 8
+        retried = [t for t in finished if t.params == killed.params and t.number > killed_trial]
+        assert retried, f"the killed trial's parameters {killed.params} were not run again"
+        trained: dict[str, int] = {}
+        for t in trials:
+            if t.user_attrs.get("trained"):
+                trained[t.user_attrs["content_hash"]] = trained.get(t.user_attrs["content_hash"], 0) + 1
+        assert trained and max(trained.values()) == 1, trained
+    finally:
+        for worker in workers:
+            if worker.poll() is None:
+                worker.kill()
+        try:
+            optuna.delete_study(study_name=name, storage=POSTGRES_URL)
+        except KeyError:
+            pass
