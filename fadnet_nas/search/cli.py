@@ -22,7 +22,7 @@ from .proxy import ProxyConfig
 from .study import SAMPLERS, SearchSettings, make_sampler, make_storage, open_study, run_search
 
 DEFAULT_STORAGE = "sqlite:///studies/fadnet.db"
-DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 12, 4
+DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 24, 10  # about 2 min on 2 CPU cores at --device agx
 QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))
 
 
