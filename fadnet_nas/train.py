@@ -101,7 +101,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.resume and not (out / "last.pth").exists():
         raise FadnetError(f"--resume: {out / 'last.pth'} does not exist")
 
-    torch.manual_seed(args.seed)  # initial weights
     config = TrainConfig(
         spec=spec, schedule=schedule, out_dir=out, batch_size=args.batch_size, crop_size=size, device=device,
         seed=args.seed, workers=args.workers, amp=False if args.no_amp else None,

@@ -175,7 +175,10 @@ class Trainer:
         self.config = config
         self.device = torch.device(config.device)
         self.train_data, self.val_data = train_data, val_data
-        self.model = build_model(config.spec).to(self.device)
+        # the initial weights are a function of the seed alone, whatever ran before in the process
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            self.model = build_model(config.spec).to(self.device)
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
         self.module.inference_memory_format = torch.contiguous_format

@@ -203,3 +203,12 @@ def test_two_process_ddp_ends_with_identical_weights(tmp_path):
     summary = json.loads((tmp_path / "ddp" / "summary.json").read_text())
     assert len(summary["rank_weight_checksums"]) == 2 and summary["ranks_identical"]
     assert "ranks hold identical weights: yes" in result.stdout
+
+
+def test_initial_weights_depend_on_the_seed_only(tmp_path):
+    # regression: search proxies trained in one process started from different weights
+    data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(64, 128))
+    first = _trainer(tmp_path, data).module.state_dict()
+    torch.rand(1000)  # whatever else consumed random numbers in between
+    second = _trainer(tmp_path, data).module.state_dict()
+    assert all(torch.equal(first[k], second[k]) for k in first)
