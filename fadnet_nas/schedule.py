@@ -78,9 +78,25 @@ class Schedule:
         }
 
     def with_length(self, epochs: int | None = None, steps: int | None = None) -> "Schedule":
-        """Every round set to ``epochs`` epochs or ``steps`` steps (for ``--epochs``/``--steps``)."""
-        rounds = tuple(dataclasses.replace(r, epochs=epochs if steps is None else None, steps=steps) for r in self.rounds)
-        return dataclasses.replace(self, rounds=rounds)
+        """Every round set to ``epochs`` epochs or ``steps`` steps (for ``--epochs``/``--steps``).
+
+        The learning-rate decay is compressed with the round: a round that halved its rate
+        every 150 of 300 steps halves it every 5 of 10 steps, so a short run still ends each
+        round at the lower rate instead of stopping mid-way through the first plateau.
+
+        >>> synthetic_schedule().with_length(steps=10).rounds[0].lr_decay_every
+        5
+        """
+        new_length = steps if steps is not None else epochs
+
+        def shortened(r: Round) -> Round:
+            old_length = r.steps if r.steps is not None else r.epochs
+            every = r.lr_decay_every
+            if new_length is not None and old_length:
+                every = max(1, round(r.lr_decay_every * new_length / old_length))
+            return dataclasses.replace(r, epochs=epochs if steps is None else None, steps=steps, lr_decay_every=every)
+
+        return dataclasses.replace(self, rounds=tuple(shortened(r) for r in self.rounds))
 
 
 def sceneflow_schedule() -> Schedule:

@@ -45,8 +45,8 @@ def build_parser():  # noqa: ANN201
     p.add_argument("--schedule", default=None,
                    help=f"schedule YAML file or built-in ({', '.join(BUILTIN)}); default: synthetic for synthetic data, else sceneflow")
     length = p.add_mutually_exclusive_group()
-    length.add_argument("--epochs", type=int, default=None, help="set every round to this many epochs")
-    length.add_argument("--steps", type=int, default=None, help="set every round to this many optimizer steps")
+    length.add_argument("--epochs", type=int, default=None, help="set every round to this many epochs (the lr decay is compressed in proportion)")
+    length.add_argument("--steps", type=int, default=None, help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
     p.add_argument("--size", default=None, help="training crop HxW (multiples of 64); default 128x256 on synthetic data, else 384x768")
     p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
     p.add_argument("--out", default=None, help="run folder for checkpoints and metrics; default runs/<spec name>")

@@ -24,6 +24,16 @@ from fadnet_nas.trainer import TrainConfig, Trainer, TrainingError
 from .helpers import ROOT, run_cli
 
 
+def test_shortened_schedule_compresses_the_lr_decay():
+    short = load_schedule("synthetic").with_length(steps=20)
+    assert [r.steps for r in short.rounds] == [20] * 4
+    # 300 steps halved every 150 -> 20 steps halved every 10; the 400-step round every 150 -> every 8
+    assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 8]
+    assert short.rounds[0].lr_at(0, 9) == 1e-3 and short.rounds[0].lr_at(0, 10) == 5e-4
+    epochs = sceneflow_schedule().with_length(epochs=2)
+    assert [r.lr_decay_every for r in epochs.rounds] == [1, 1, 1, 1]
+
+
 def test_paper_schedule_and_yaml_round_trip(tmp_path):
     schedule = sceneflow_schedule()
     assert [r.epochs for r in schedule.rounds] == [20, 20, 20, 30]
