@@ -81,3 +81,36 @@ def measure_latency(model: nn.Module, height: int, width: int, device: torch.dev
         p90_ms=_percentile(ordered, 0.9), repeats=repeats, warmup=warmup, device=str(device),
         height=height, width=width, threads=torch.get_num_threads(),
     )
+
+
+def measure_peak_macs_per_s(device: torch.device | str = "cpu", size: int | None = None, repeats: int = 10) -> float:
+    """The fastest fp32 matrix-multiply rate seen on ``device`` (multiply-accumulates per second).
+
+    Used as the ceiling of a FLOP-based latency *lower bound* (MACs / peak): a convolution runs
+    no faster than the device's best GEMM. On CUDA the GEMM is timed with TF32 allowed whenever
+    cuDNN may use TF32 for convolutions (PyTorch's default), so the ceiling covers that too.
+
+    >>> measure_peak_macs_per_s("cpu", size=256, repeats=2) > 0
+    True
+    """
+    device = torch.device(device)
+    n = size or (4096 if device.type == "cuda" else 1024)
+    a = torch.randn(n, n, device=device)
+    b = torch.randn(n, n, device=device)
+    previous = torch.backends.cuda.matmul.allow_tf32
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32
+    try:
+        with torch.inference_mode():
+            for _ in range(2):
+                a @ b
+            _synchronize(device)
+            best = float("inf")
+            for _ in range(max(repeats, 1)):
+                start = time.perf_counter()
+                a @ b
+                _synchronize(device)
+                best = min(best, time.perf_counter() - start)
+    finally:
+        torch.backends.cuda.matmul.allow_tf32 = previous
+    return n ** 3 / best

@@ -115,9 +115,11 @@ def fastest_message(study: optuna.Study) -> str:
         return f"study {study.study_name!r} has no finished trial yet; nothing to export"
     fastest = min(priced, key=lambda t: t.user_attrs["latency_ms"])
     a = fastest.user_attrs
+    takes = (f"needs at least {a['latency_ms']:.1f} ms (FLOP bound)" if a.get("latency_source") == "flop-bound"
+             else f"takes {a['latency_ms']:.1f} ms ({a.get('latency_source')})")
     return (f"no candidate meets the {budget} ms budget on {a.get('device')}: the fastest of {len(priced)} trials, "
-            f"#{fastest.number} {fastest.params}, takes {a['latency_ms']:.1f} ms ({a.get('latency_source')}) at "
-            f"{a.get('resolution')}; raise --budget-ms or search smaller ratios")
+            f"#{fastest.number} {fastest.params}, {takes} at {a.get('resolution')}; "
+            f"raise --budget-ms or search smaller ratios")
 
 
 def plot_front(study: optuna.Study, path: Path) -> None:
@@ -171,6 +173,26 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
         result.plot = out / "pareto.png"
         plot_front(study, result.plot)
     return result
+
+
+def proxy_check(study: optuna.Study) -> str | None:
+    """How many trained candidates beat a constant guess on the proxy's validation set.
+
+    A candidate that does not beat it has learned a typical disparity, not matching, and the EPE
+    order of such candidates is mostly noise. The line ends with a warning when most are like that.
+    """
+    constant = study.user_attrs.get("proxy_constant_epe")
+    if constant is None:
+        return None
+    trained = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+               if t.user_attrs.get("trained") and t.values is not None]
+    beat = sum(t.values[0] < constant for t in trained)
+    line = (f"accuracy proxy: the best constant guess (the validation median) scores EPE {constant:.3f}; "
+            f"{beat} of {len(trained)} trained candidates beat it")
+    if trained and 2 * beat < len(trained):
+        line += ("\nwarning: most candidates have not trained past a constant guess, so their EPE order is mostly "
+                 "noise; raise --proxy-steps (the proxy trains faster on a GPU: --proxy-device cuda)")
+    return line
 
 
 def front_table(front: Sequence[FrozenTrial]) -> str:

@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..cli import torch_device
-from ..latency import measure_latency
+from ..costs import SpecCosts, spec_costs
+from ..latency import measure_latency, measure_peak_macs_per_s
 from ..model import build_model
 from ..profiles import is_profile_reference, resolve_profile
 from ..spec import Spec
@@ -38,8 +39,24 @@ def device_label(device_arg: str) -> str:
     return str(torch_device(device_arg))
 
 
+def peak_macs_per_s(device_arg: str) -> float:
+    """The compute ceiling behind the FLOP-based latency bound on ``device_arg``.
+
+    A profile's fitted peak rate ``P`` (its prediction is never below ``MACs / P``), or the
+    fastest fp32 GEMM measured on the local device.
+    """
+    if is_profile_reference(device_arg):
+        return resolve_profile(device_arg).model.macs_per_s
+    return measure_peak_macs_per_s(torch_device(device_arg))
+
+
+def flop_bound_ms(macs: float, peak: float) -> float:
+    """A lower bound on latency: the network's MACs (fvcore's count) at the device's peak rate."""
+    return macs / peak * 1e3
+
+
 def latency_for(spec: Spec, device_arg: str, height: int, width: int, warmup: int = 2,
-                repeats: int = 5) -> LatencyResult:
+                repeats: int = 5, costs: SpecCosts | None = None) -> LatencyResult:
     """Latency of ``spec`` at ``height x width`` (padded to multiples of 64) on ``device_arg``.
 
     >>> import fadnet_nas
@@ -49,7 +66,8 @@ def latency_for(spec: Spec, device_arg: str, height: int, width: int, warmup: in
     h, w = _padded(height), _padded(width)
     if is_profile_reference(device_arg):
         profile = resolve_profile(device_arg)
-        return LatencyResult(profile.predict_ms(spec, h, w), "predicted", f"profile:{profile.name}")
+        costs = costs or spec_costs(spec, h, w)
+        return LatencyResult(profile.model.predict_costs_ms(costs), "predicted", f"profile:{profile.name}")
     device = torch_device(device_arg)
     report = measure_latency(build_model(spec), h, w, device, warmup=warmup, repeats=repeats)
     return LatencyResult(report.median_ms, "measured", str(device), (report.p10_ms, report.p90_ms))

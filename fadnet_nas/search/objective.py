@@ -13,6 +13,13 @@ also stored as ``gmacs``), ``params_m``, ``status`` and ``worker``. Its values a
   **PRUNED**, with its real latency and constraint but no values, never trained. An EPE
   placeholder would be a number nobody measured: it would be plotted on the dashboard and
   could end up in an export, so the trial carries no objective values at all.
+- **FLOP bound** (the cheap proxy, ``latency_bound_ms``): every trial records its MACs (fvcore's
+  count) divided by the device's peak rate, a latency no implementation can beat. On a
+  *measured* device, a candidate whose bound alone exceeds ``prune_factor x budget`` is
+  recorded over-budget as above **without being measured**, with ``latency_source:
+  flop-bound`` and ``latency_ms`` = the bound (a true lower bound, so "infeasible by at least
+  this much" stays truthful). On a profile the prediction costs no more than the bound and is
+  never below it, so profiles always price with the prediction.
 - **Cached** (``status: cached``, ``cached_from: N``): a spec whose content hash already has a
   COMPLETE (or over-budget PRUNED) trial in the study gets that trial's values and attributes;
   nothing is trained or measured again. A spec that another worker is evaluating right now (a
@@ -29,21 +36,24 @@ from dataclasses import dataclass
 from typing import Callable
 
 import optuna
+import torch
 from optuna.storages._heartbeat import is_heartbeat_enabled
 from optuna.trial import FrozenTrial, Trial, TrialState
 
+from ..cli import torch_device
 from ..costs import spec_costs
 from ..model import build_model
+from ..profiles import is_profile_reference
 from ..space import SearchSpace
 from ..spec import Spec
-from .latency import latency_for
+from .latency import flop_bound_ms, latency_for, peak_macs_per_s
 from .proxy import ProxyConfig, proxy_epe
 
 CONSTRAINT_KEY = "latency_over_budget_ms"
 #: The system attribute optuna-dashboard 0.21 reads (Optuna 5 writes ``constraints:<key>``).
 DASHBOARD_CONSTRAINTS_ATTR = "constraints"
 _COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
-                 "latency_p10_ms", "latency_p90_ms", "epe")
+                 "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe")
 
 
 def _padded(value: int) -> int:
@@ -71,6 +81,7 @@ class SearchObjective:
     name_prefix: str = "search"
     poll_s: float = 1.0
     log: Callable[[str], None] = print
+    peak_macs_per_s: float | None = None  # the FLOP bound's ceiling; measured on first use
 
     def spec_for(self, trial: Trial) -> Spec:
         changes = {}
@@ -133,22 +144,39 @@ class SearchObjective:
         if cached is not None:
             return self._reuse(trial, cached)
 
-        latency = latency_for(spec, self.device_arg, self.height, self.width)
         costs = spec_costs(spec, _padded(self.height), _padded(self.width))
-        params = sum(p.numel() for p in build_model(spec).parameters())
-        trial.set_user_attr("latency_ms", latency.latency_ms)
-        trial.set_user_attr("latency_source", latency.source)
-        trial.set_user_attr("device", latency.device)
+        with torch.device("meta"):  # shapes only: no memory, no initialisation cost
+            params = sum(p.numel() for p in build_model(spec).parameters())
+        if self.peak_macs_per_s is None:
+            self.peak_macs_per_s = peak_macs_per_s(self.device_arg)
+        bound_ms = flop_bound_ms(costs.macs, self.peak_macs_per_s)
         trial.set_user_attr("resolution", f"{self.height}x{self.width}")
         trial.set_user_attr("gflops", costs.macs / 1e9)
         trial.set_user_attr("gmacs", costs.macs / 1e9)
         trial.set_user_attr("params_m", params / 1e6)
+        trial.set_user_attr("latency_bound_ms", bound_ms)
+        limit_ms = self.prune_factor * self.budget_ms
+        if not is_profile_reference(self.device_arg) and bound_ms > limit_ms:
+            trial.set_user_attr("latency_ms", bound_ms)
+            trial.set_user_attr("latency_source", "flop-bound")
+            trial.set_user_attr("device", str(torch_device(self.device_arg)))
+            trial.set_user_attr("status", "over-budget")
+            set_latency_constraint(trial, bound_ms - self.budget_ms)
+            self.log(f"trial {trial.number}: {trial.params} needs at least {bound_ms:.1f} ms at the device's peak "
+                     f"rate ({costs.macs / 1e9:.1f} GMACs), over {self.prune_factor:g} x the {self.budget_ms:g} ms "
+                     f"budget; recorded without measuring or training (pruned)")
+            raise optuna.TrialPruned("over budget (FLOP bound)")
+
+        latency = latency_for(spec, self.device_arg, self.height, self.width, costs=costs)
+        trial.set_user_attr("latency_ms", latency.latency_ms)
+        trial.set_user_attr("latency_source", latency.source)
+        trial.set_user_attr("device", latency.device)
         if latency.spread_ms is not None:
             trial.set_user_attr("latency_p10_ms", latency.spread_ms[0])
             trial.set_user_attr("latency_p90_ms", latency.spread_ms[1])
         set_latency_constraint(trial, latency.latency_ms - self.budget_ms)
 
-        if latency.latency_ms > self.prune_factor * self.budget_ms:
+        if latency.latency_ms > limit_ms:
             trial.set_user_attr("status", "over-budget")
             self.log(f"trial {trial.number}: {trial.params} {latency.latency_ms:.1f} ms ({latency.source}) is over "
                      f"{self.prune_factor:g} x the {self.budget_ms:g} ms budget; recorded without training (pruned)")
