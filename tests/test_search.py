@@ -75,6 +75,20 @@ def test_quick_search_writes_study_best_variants_and_plot(quick_study):
     assert all(t.user_attrs["latency_ms"] <= BUDGET_MS for t in study.best_trials)
 
 
+def test_quick_run_on_the_default_space_starts_with_the_published_ladder(tmp_path):
+    args = ["--quick", "--budget-ms", "66", "--device", "agx", "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}",
+            "--out", str(tmp_path / "studies"), "--no-progress", "--study-name", "s"]
+    assert fadnet_nas.cli.run(search_main, args) == 0
+    trials = _study(tmp_path).trials
+    assert [t.user_attrs.get("published") for t in trials] == ["fadnet-t", "fadnet-s", "fadnet-m", "fadnet++"]
+    assert [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials] == [(2, 1), (4, 4), (8, 8), (16, 16)]
+    best = fadnet_nas.load_spec(tmp_path / "studies" / "best.yaml")
+    assert (best.encoder_ratio, best.decoder_ratio) == (2, 1)  # the only published variant within 66 ms on agx
+    # resuming the study does not queue them again
+    assert fadnet_nas.cli.run(search_main, [*args, "--trials", "5"]) == 0
+    assert sum("published" in t.user_attrs for t in _study(tmp_path).trials) == 4
+
+
 def test_reexport_with_tiers(quick_study, tmp_path):
     study_dir, _ = quick_study
     code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{study_dir / 'fadnet.db'}", "--study-name", "s",
@@ -102,6 +116,68 @@ def test_impossible_budget_reports_fastest_and_writes_no_best(tmp_path, capsys):
     assert "no candidate meets the 5.0 ms budget" in out and "39.3 ms" in out
     assert not (tmp_path / "studies" / "best.yaml").exists()
     assert all(t.state == optuna.trial.TrialState.PRUNED for t in _study(tmp_path).trials)
+
+
+def _cpu_search(tmp_path: Path, budget: float, space: Path) -> int:
+    args = ["--quick", "--budget-ms", str(budget), "--device", "cpu", "--height", "64", "--width", "128",
+            "--space", str(space), "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--out", str(tmp_path / "out"),
+            "--no-progress", "--study-name", "s", "--sampler", "grid", "--trials", "2"]
+    return fadnet_nas.cli.run(search_main, args)
+
+
+def test_measured_device_prunes_on_the_flop_bound_without_measuring(tmp_path, capsys):
+    code = _cpu_search(tmp_path, 0.001, _space(tmp_path, encoder=(1, 2), decoder=(1,)))
+    assert code == 1
+    trials = _study(tmp_path).trials
+    assert all(t.state == optuna.trial.TrialState.PRUNED for t in trials)
+    assert all(t.user_attrs["latency_source"] == "flop-bound" and "latency_p10_ms" not in t.user_attrs for t in trials)
+    assert all(t.user_attrs["latency_ms"] == t.user_attrs["latency_bound_ms"] > 0.001 for t in trials)
+    assert all(t.system_attrs["constraints"][0] > 0 for t in trials)
+    assert "needs at least" in capsys.readouterr().out
+
+
+def test_measured_latency_is_never_below_the_flop_bound(tmp_path):
+    code = _cpu_search(tmp_path, 1e5, _space(tmp_path, encoder=(1, 3), decoder=(2,)))
+    assert code == 0
+    trials = _study(tmp_path).trials
+    assert len(trials) == 2
+    for t in trials:
+        assert t.user_attrs["latency_source"] == "measured" and t.user_attrs["trained"]
+        assert t.user_attrs["latency_ms"] >= t.user_attrs["latency_bound_ms"] > 0
+
+
+def test_proxy_check_counts_candidates_that_beat_a_constant_guess():
+    from fadnet_nas.search.export import proxy_check
+
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    assert proxy_check(study) is None  # a study without the baseline says nothing
+    study.set_user_attr("proxy_constant_epe", 5.0)
+    for epe in (4.0, 6.0, 7.0):
+        study.add_trial(optuna.trial.create_trial(values=[epe, 40.0], user_attrs={"trained": True}))
+    study.add_trial(optuna.trial.create_trial(values=[3.0, 40.0], user_attrs={"status": "cached"}))  # not trained
+    line = proxy_check(study)
+    assert "scores EPE 5.000; 1 of 3 trained candidates beat it" in line and "warning" in line
+    study.add_trial(optuna.trial.create_trial(values=[4.5, 41.0], user_attrs={"trained": True}))
+    assert "2 of 4" in proxy_check(study) and "warning" not in proxy_check(study)
+
+
+def test_constant_guess_is_the_validation_median():
+    from fadnet_nas.search.proxy import ProxyConfig, constant_epe
+
+    config = ProxyConfig(val_samples=3)
+    base = constant_epe(config)
+    assert 0 < base < 64
+    assert constant_epe(ProxyConfig(val_samples=3, crop=(128, 256))) > base  # disparities scale with width
+
+
+def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", "--proxy-data",
+                           f"kitti2015:{tmp_path / 'missing'}", "--storage", f"sqlite:///{tmp_path / 'x.db'}"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--proxy-data" in lines[0] and "missing" in lines[0]
+    assert not (tmp_path / "x.db").exists()
 
 
 def test_bad_space_file_is_one_line_exit_2(tmp_path):

@@ -11,18 +11,20 @@ from typing import Sequence
 import optuna
 
 from .. import cli
-from ..errors import FadnetError
+from ..data import build_dataset
+from ..errors import DataError, FadnetError
 from ..space import load_space
 from ..spec import load_spec
 from ..variants import spaces_dir
-from .export import NoFeasibleCandidate, export_study, front_table
+from .export import NoFeasibleCandidate, export_study, front_table, proxy_check
 from .latency import device_label
 from .objective import SearchObjective
-from .proxy import ProxyConfig
-from .study import SAMPLERS, SearchSettings, make_sampler, make_storage, open_study, run_search
+from .proxy import ProxyConfig, constant_epe
+from .study import (SAMPLERS, SearchSettings, enqueue_published, make_sampler, make_storage, open_study,
+                    run_search)
 
 DEFAULT_STORAGE = "sqlite:///studies/fadnet.db"
-DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 24, 10  # about 2 min on 2 CPU cores at --device agx
+DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 9 min on 2 CPU cores at --device agx (README)
 QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))
 
 
@@ -56,6 +58,9 @@ def _export(study: optuna.Study, args: argparse.Namespace, prefix: str) -> int:
         return cli.EXIT_FAILURE
     print("\nfeasible Pareto front (fastest first):")
     print(front_table(result.front))
+    check = proxy_check(study)
+    if check:
+        print(check)
     print(f"\nwrote {result.best}")
     for name, path, trial in result.variants:
         print(f"wrote {path}  ({name}: trial #{trial.number}, EPE {trial.values[0]:.3f}, {trial.values[1]:.1f} ms)")
@@ -91,11 +96,17 @@ def search_parser() -> argparse.ArgumentParser:
     p.add_argument("--proxy-steps", type=int, default=None,
                    help=f"training steps per round of the accuracy proxy (four rounds; default {DEFAULT_PROXY_STEPS})")
     p.add_argument("--proxy-device", default="cpu", help="torch device the accuracy proxy trains on")
+    p.add_argument("--proxy-data", default="synthetic", metavar="NAME[:PATH][,...]",
+                   help="data the accuracy proxy trains and validates on (as train --data; default: the embedded "
+                        "synthetic set)")
     p.add_argument("--prune-factor", type=float, default=1.2,
                    help="candidates slower than this x budget are recorded (pruned) without training")
     p.add_argument("--heartbeat-interval", type=int, default=10, help="seconds between a running trial's heartbeats")
     p.add_argument("--grace-period", type=int, default=30,
                    help="a trial without a heartbeat for this long is failed and its parameters retried")
+    p.add_argument("--no-published", action="store_true",
+                   help="do not start a new study with the published variants that lie inside the space "
+                        "(FADNet-T/S/M/++; never done for --sampler grid, which visits every point anyway)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_export_arguments(p)
     return p
@@ -113,7 +124,12 @@ def search_main(argv: Sequence[str] | None = None) -> int:
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
     if trials < 1 or steps < 1:
         raise FadnetError("--trials and --proxy-steps must be >= 1")
-    proxy = ProxyConfig(steps=steps, device=str(cli.torch_device(args.proxy_device)),
+    try:  # a bad --proxy-data fails here, in one line, before the study opens
+        build_dataset(args.proxy_data, "train")
+    except DataError as exc:
+        message = str(exc)
+        raise FadnetError("--proxy-data: " + re.sub(r"^--data:? ", "", message)) from None
+    proxy = ProxyConfig(steps=steps, device=str(cli.torch_device(args.proxy_device)), data=args.proxy_data,
                         **({k: QUICK[k] for k in ("train_samples", "val_samples", "crop")} if args.quick else {}))
     resolution = f"{args.height}x{args.width}"
     short = label.split(":", 1)[-1]
@@ -126,10 +142,17 @@ def search_main(argv: Sequence[str] | None = None) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     study = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
+    if "proxy_constant_epe" not in study.user_attrs:
+        study.set_user_attr("proxy_constant_epe", constant_epe(proxy, base.max_disp))
+    if args.sampler != "grid" and not args.no_published and not study.get_trials(deepcopy=False):
+        queued = enqueue_published(study, space, base)
+        if queued:
+            print(f"queued the published variants inside the space first: {', '.join(queued)}")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     print(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at {resolution}, "
-          f"proxy {proxy.steps} steps x 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}")
+          f"proxy {proxy.steps} steps x 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size} "
+          f"(a constant guess scores EPE {study.user_attrs['proxy_constant_epe']:.3f})")
     objective = SearchObjective(space, base, args.budget_ms, args.device, args.height, args.width, proxy,
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)))
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress)

@@ -10,6 +10,9 @@ from __future__ import annotations
 import tempfile
 from dataclasses import dataclass
 
+import torch
+from torch import nn
+
 from ..data import EvalTransform, SyntheticConfig, build_dataset
 from ..evaluation import evaluate
 from ..schedule import load_schedule
@@ -21,11 +24,11 @@ from ..trainer import TrainConfig, Trainer
 class ProxyConfig:
     """How candidates are trained for the proxy (defaults: the ``python -m fadnet_nas.search`` ones)."""
 
-    steps: int = 6  # per round, four rounds
+    steps: int = 40  # per round, four rounds
     crop: tuple[int, int] = (64, 128)
-    batch_size: int = 2
-    train_samples: int = 32
-    val_samples: int = 4
+    batch_size: int = 4
+    train_samples: int = 4096  # generated on the fly: every step sees new scenes
+    val_samples: int = 16
     data: str = "synthetic"
     schedule: str = "synthetic"
     device: str = "cpu"
@@ -42,18 +45,51 @@ class _ProxyTrainer(Trainer):
         return None
 
 
-def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
-    """Validation EPE of ``spec`` after ``4 x config.steps`` training steps.
-
-    >>> import fadnet_nas
-    >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
-    """
+def _datasets(config: ProxyConfig):  # noqa: ANN202 - (train, val) torch data sets
     h, w = config.crop
     synthetic = SyntheticConfig(h, w)
     name = config.data if ":" in config.data or config.data != "synthetic" else f"synthetic:{config.train_samples}"
     train = build_dataset(name, "train", synthetic=synthetic, seed=config.seed)
     val_name = name if config.data != "synthetic" else f"synthetic:{config.val_samples}"
     val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=config.seed)
+    return train, val
+
+
+class _ConstantDisparity(nn.Module):
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = value
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:  # noqa: ARG002
+        return torch.full((left.shape[0], 1, *left.shape[2:]), self.value)
+
+
+def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
+    """EPE of the best constant guess (the validation set's median disparity) on the proxy's val set.
+
+    A proxy EPE at or above this number means the candidate has not yet learned to match, only
+    to predict a typical disparity: its rank among candidates says little. The search prints it
+    beside the front.
+    """
+    _, val = _datasets(config)
+    count = min(config.val_samples, len(val))
+    values = []
+    for i in range(count):
+        item = val[i]
+        gt, valid = torch.as_tensor(item["disparity"]), torch.as_tensor(item["valid"]).bool()
+        values.append(gt[valid & (gt < max_disp)])
+    median = float(torch.cat(values).median()) if values else 0.0
+    result = evaluate(_ConstantDisparity(median), val, config.data.split(":")[0], "cpu", max_disp, max_samples=count)
+    return float(result.all.epe)
+
+
+def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
+    """Validation EPE of ``spec`` after ``4 x config.steps`` training steps.
+
+    >>> import fadnet_nas
+    >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
+    """
+    train, val = _datasets(config)
     schedule = load_schedule(config.schedule).with_length(steps=config.steps)
     with tempfile.TemporaryDirectory(prefix="fadnet-proxy-") as out:
         train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=out, batch_size=config.batch_size,

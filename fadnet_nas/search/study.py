@@ -24,6 +24,8 @@ from optuna.trial import TrialState
 
 from ..errors import FadnetError
 from ..space import SearchSpace
+from ..spec import Spec
+from ..variants import variant, variant_names
 from .objective import SearchObjective
 
 SAMPLERS = ("tpe", "random", "grid", "nsga2")
@@ -109,6 +111,31 @@ def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSamp
         raise FadnetError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
                           f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name")
     return study
+
+
+def enqueue_published(study: optuna.Study, space: SearchSpace, base: Spec) -> list[str]:
+    """Queue the bundled variants (FADNet-T/S/M/++) that lie inside ``space`` as the first trials.
+
+    They anchor the front where a user expects to compare (the published ladder) and give
+    even a four-trial ``--quick`` run real points, instead of four random draws that may all
+    be over budget. A variant qualifies when the space's base with the variant's values of the
+    searched fields *is* that variant (same content hash). Already queued or run parameters
+    are skipped, so several workers may call this. Returns the queued names.
+    """
+    queued = []
+    for published in sorted((variant(n) for n in variant_names()), key=lambda v: (v.encoder_ratio, v.decoder_ratio)):
+        name = published.name
+        params = {key: getattr(published, key, None) for key in space.params}
+        if any(value not in space.params[key] for key, value in params.items()):
+            continue
+        try:
+            same = base.replace(**params).content_hash == published.content_hash
+        except FadnetError:
+            continue
+        if same:
+            study.enqueue_trial(params, user_attrs={"published": name}, skip_if_exists=True)
+            queued.append(name)
+    return queued
 
 
 def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
