@@ -26,8 +26,8 @@ from fadnet_nas.profiles import resolve_profile
 from fadnet_nas.search.fidelity import kendall_tau
 from fadnet_nas.search.proxy import ProxyConfig, constant_epe, proxy_epe
 
-#: Eight ratio pairs spread over what fits the default 66 ms AGX budget (39 to 64 ms predicted).
-DEFAULT_SPECS = "1:1,1:3,1:5,2:2,2:4,3:1,3:3,6:1"
+#: Twelve ratio pairs spread over what fits the default 66 ms AGX budget (39 to 64 ms predicted).
+DEFAULT_SPECS = "1:1,1:3,1:5,2:1,2:2,2:3,2:4,3:1,3:3,4:1,4:2,6:1"
 
 
 def main() -> None:

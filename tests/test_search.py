@@ -180,6 +180,23 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
     assert not (tmp_path / "x.db").exists()
 
 
+def test_resume_requeues_a_trial_interrupted_by_ctrl_c(tmp_path):
+    from fadnet_nas.search.study import requeue_interrupted
+
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    dist = {"encoder_ratio": optuna.distributions.IntDistribution(1, 4),
+            "decoder_ratio": optuna.distributions.IntDistribution(1, 4)}
+    add = lambda state, e, d, **kw: study.add_trial(optuna.trial.create_trial(  # noqa: E731
+        state=state, params={"encoder_ratio": e, "decoder_ratio": d}, distributions=dist, **kw))
+    add(optuna.trial.TrialState.FAIL, 1, 2)  # Ctrl-C: nothing else ran (1, 2)
+    add(optuna.trial.TrialState.FAIL, 3, 3)  # failed, but ran again later
+    add(optuna.trial.TrialState.COMPLETE, 3, 3, values=[5.0, 50.0])
+    assert requeue_interrupted(study) == [0]
+    waiting = study.get_trials(states=(optuna.trial.TrialState.WAITING,))
+    assert [w.system_attrs["fixed_params"] for w in waiting] == [{"encoder_ratio": 1, "decoder_ratio": 2}]
+    assert requeue_interrupted(study) == []  # a second resume does not queue it twice
+
+
 def test_bad_space_file_is_one_line_exit_2(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: bad\nbase: fadnet++.yaml\nparams:\n  encoder_ratios: {low: 1, high: 4}\n")

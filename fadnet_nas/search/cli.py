@@ -21,7 +21,7 @@ from .latency import device_label
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
 from .study import (SAMPLERS, SearchSettings, enqueue_published, make_sampler, make_storage, open_study,
-                    run_search)
+                    requeue_interrupted, run_search)
 
 DEFAULT_STORAGE = "sqlite:///studies/fadnet.db"
 DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 9 min on 2 CPU cores at --device agx (README)
@@ -148,6 +148,9 @@ def search_main(argv: Sequence[str] | None = None) -> int:
         queued = enqueue_published(study, space, base)
         if queued:
             print(f"queued the published variants inside the space first: {', '.join(queued)}")
+    retried = requeue_interrupted(study)
+    if retried:
+        print(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     print(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at {resolution}, "

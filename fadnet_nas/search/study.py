@@ -138,6 +138,26 @@ def enqueue_published(study: optuna.Study, space: SearchSpace, base: Spec) -> li
     return queued
 
 
+def requeue_interrupted(study: optuna.Study) -> list[int]:
+    """Queue again the parameters of FAIL trials that nothing else has run or is running.
+
+    A search stopped with Ctrl-C leaves its running trial FAIL; without this, resuming would
+    continue sampling and that candidate would only come back if the sampler drew it again.
+    (A killed worker's trial is re-queued by the heartbeat callback and is skipped here.)
+    Returns the numbers of the trials whose parameters were queued.
+    """
+    trials = study.get_trials(deepcopy=False)
+    live = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.WAITING, TrialState.RUNNING)
+    covered = [t.system_attrs.get("fixed_params", t.params) for t in trials if t.state in live]
+    queued = []
+    for trial in trials:
+        if trial.state == TrialState.FAIL and trial.params and trial.params not in covered:
+            study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number})
+            covered.append(trial.params)
+            queued.append(trial.number)
+    return queued
+
+
 def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
     return len(study.get_trials(deepcopy=False, states=states))
 
