@@ -21,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 import fadnet_nas
+from fadnet_nas.atomic import atomic_write_text
 from fadnet_nas.profile import parse_ratio_pairs
 from fadnet_nas.profiles import resolve_profile
 from fadnet_nas.search.fidelity import kendall_tau
@@ -62,9 +63,7 @@ def main() -> None:
         start = time.perf_counter()
         epe = proxy_epe(base.replace(encoder_ratio=e, decoder_ratio=d), config(steps))
         done[key] = {"epe": epe, "seconds": time.perf_counter() - start}
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(done, indent=1))
-        tmp.replace(path)
+        atomic_write_text(path, json.dumps(done, indent=1))
 
     rows = []
     for e, d in pairs:

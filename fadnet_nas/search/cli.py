@@ -127,8 +127,7 @@ def search_main(argv: Sequence[str] | None = None) -> int:
     try:  # a bad --proxy-data fails here, in one line, before the study opens
         build_dataset(args.proxy_data, "train")
     except DataError as exc:
-        message = str(exc)
-        raise FadnetError("--proxy-data: " + re.sub(r"^--data:? ", "", message)) from None
+        raise FadnetError("--proxy-data: " + re.sub(r"^--data:? ", "", str(exc))) from None
     proxy = ProxyConfig(steps=steps, device=str(cli.torch_device(args.proxy_device)), data=args.proxy_data,
                         **({k: QUICK[k] for k in ("train_samples", "val_samples", "crop")} if args.quick else {}))
     resolution = f"{args.height}x{args.width}"
@@ -151,7 +150,6 @@ def search_main(argv: Sequence[str] | None = None) -> int:
     retried = requeue_interrupted(study)
     if retried:
         print(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     print(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at {resolution}, "
           f"proxy {proxy.steps} steps x 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size} "

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from ..cli import torch_device
 from ..costs import SpecCosts, spec_costs
 from ..latency import measure_latency, measure_peak_macs_per_s
-from ..model import build_model
+from ..model import InputPadder, build_model
 from ..profiles import is_profile_reference, resolve_profile
 from ..spec import Spec
 
@@ -26,10 +26,6 @@ class LatencyResult:
     source: str  # "measured" | "predicted"
     device: str  # torch device, or "profile:<name>"
     spread_ms: tuple[float, float] | None = None
-
-
-def _padded(value: int) -> int:
-    return -(-value // 64) * 64
 
 
 def device_label(device_arg: str) -> str:
@@ -63,7 +59,7 @@ def latency_for(spec: Spec, device_arg: str, height: int, width: int, warmup: in
     >>> latency_for(fadnet_nas.variant("fadnet-t"), "agx", 576, 960).source  # doctest: +SKIP
     'predicted'
     """
-    h, w = _padded(height), _padded(width)
+    h, w = InputPadder((height, width)).padded_shape
     if is_profile_reference(device_arg):
         profile = resolve_profile(device_arg)
         costs = costs or spec_costs(spec, h, w)

@@ -40,13 +40,12 @@ import torch
 from optuna.storages._heartbeat import is_heartbeat_enabled
 from optuna.trial import FrozenTrial, Trial, TrialState
 
-from ..cli import torch_device
 from ..costs import spec_costs
-from ..model import build_model
+from ..model import InputPadder, build_model
 from ..profiles import is_profile_reference
 from ..space import SearchSpace
 from ..spec import Spec
-from .latency import flop_bound_ms, latency_for, peak_macs_per_s
+from .latency import device_label, flop_bound_ms, latency_for, peak_macs_per_s
 from .proxy import ProxyConfig, proxy_epe
 
 CONSTRAINT_KEY = "latency_over_budget_ms"
@@ -54,10 +53,6 @@ CONSTRAINT_KEY = "latency_over_budget_ms"
 DASHBOARD_CONSTRAINTS_ATTR = "constraints"
 _COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
                  "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe")
-
-
-def _padded(value: int) -> int:
-    return -(-value // 64) * 64
 
 
 def set_latency_constraint(trial: Trial, value: float) -> None:
@@ -144,7 +139,7 @@ class SearchObjective:
         if cached is not None:
             return self._reuse(trial, cached)
 
-        costs = spec_costs(spec, _padded(self.height), _padded(self.width))
+        costs = spec_costs(spec, *InputPadder((self.height, self.width)).padded_shape)
         with torch.device("meta"):  # shapes only: no memory, no initialisation cost
             params = sum(p.numel() for p in build_model(spec).parameters())
         if self.peak_macs_per_s is None:
@@ -159,7 +154,7 @@ class SearchObjective:
         if not is_profile_reference(self.device_arg) and bound_ms > limit_ms:
             trial.set_user_attr("latency_ms", bound_ms)
             trial.set_user_attr("latency_source", "flop-bound")
-            trial.set_user_attr("device", str(torch_device(self.device_arg)))
+            trial.set_user_attr("device", device_label(self.device_arg))
             trial.set_user_attr("status", "over-budget")
             set_latency_constraint(trial, bound_ms - self.budget_ms)
             self.log(f"trial {trial.number}: {trial.params} needs at least {bound_ms:.1f} ms at the device's peak "
