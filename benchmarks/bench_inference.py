@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 import fadnet_nas
-from fadnet_nas.flops import fvcore_macs
+from fadnet_nas.cost.macs import fvcore_macs
 from fadnet_nas.model.blocks import StrideOneTransposedConv
 
 RELEASED_MS = {"fadnet-t": 191.0, "fadnet-s": 221.0, "fadnet-m": 511.0, "fadnet++": 1321.0}

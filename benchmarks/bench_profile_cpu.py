@@ -1,6 +1,6 @@
 """How well a measured device profile predicts specs it was not fitted on, on this CPU.
 
-Calibrates the per-layer latency model (:mod:`fadnet_nas.profiles`) on a few ratio pairs of
+Calibrates the per-layer latency model (:mod:`fadnet_nas.cost.profiles`) on a few ratio pairs of
 FADNet-S measured here, then measures at least 20 other random (E, D) pairs and compares
 each with the profile's prediction: the MAPE and every spec's error. A reduced resolution
 keeps it to a few minutes on a 2-core machine; the profile is written to ``--output``.
@@ -17,7 +17,7 @@ import time
 import torch
 
 import fadnet_nas
-from fadnet_nas.profile import format_report, holdout_pairs, parse_ratio_pairs, profile_device
+from fadnet_nas.cost.calibration import format_report, holdout_pairs, parse_ratio_pairs, profile_device
 
 
 def main() -> None:

@@ -21,9 +21,9 @@ import torch
 from tqdm import tqdm
 
 import fadnet_nas
-from fadnet_nas.atomic import atomic_write_text
-from fadnet_nas.profile import parse_ratio_pairs
-from fadnet_nas.profiles import resolve_profile
+from fadnet_nas.files import atomic_write_text
+from fadnet_nas.cost.calibration import parse_ratio_pairs
+from fadnet_nas.cost.profiles import device_profile
 from fadnet_nas.search.fidelity import kendall_tau
 from fadnet_nas.search.proxy import ProxyConfig, constant_epe, proxy_epe
 
@@ -46,7 +46,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.crop.lower().split("x"))
     base = fadnet_nas.variant("fadnet++")
-    agx = resolve_profile("agx")
+    agx = device_profile("agx")
     pairs = parse_ratio_pairs(args.specs)
     path = Path(args.results)
     done = json.loads(path.read_text()) if path.is_file() else {}

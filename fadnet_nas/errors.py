@@ -1,22 +1,44 @@
-"""Error types that the command-line tools turn into one-line messages.
+"""Every error the toolkit raises for something a user can act on, each with its exit status.
 
-Library code raises these for anything a user can fix (a malformed spec, a missing image,
-a checkpoint that does not fit); the CLIs print ``error: <message>`` on stderr and exit with
-status 2, without a traceback. Anything else is a bug or a runtime failure (exit status 1).
+Library code raises these; a command (``python -m fadnet_nas.<verb>``) prints the message as one
+line, ``error: <message>``, on stderr and exits with the class's :attr:`~FadnetError.exit_status`,
+without a traceback. Anything else that escapes is a bug or a runtime failure.
+
+Exit statuses: 0 ok, 1 the work failed (:data:`EXIT_FAILURE`), 2 bad usage or bad input
+(:data:`EXIT_BAD_INPUT`, also argparse's own), 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
 
 class FadnetError(Exception):
-    """Base class of the errors a user can act on; the message is a single line."""
+    """Base class of the errors a user can act on; the message is a single line.
+
+    >>> str(FadnetError("two\\nlines"))
+    'two lines'
+    """
+
+    exit_status: int = EXIT_BAD_INPUT
 
     def __init__(self, message: str) -> None:
         super().__init__(" ".join(str(message).split()))
 
 
+class UsageError(FadnetError):
+    """A command-line option has a value the command cannot use (named in the message)."""
+
+
 class SpecError(FadnetError):
-    """A spec or search-space file is malformed; the message names the file and the key."""
+    """A spec, search-space or schedule file is malformed; the message names the file and the key."""
+
+
+class ProfileError(FadnetError):
+    """A device profile is malformed or unknown; the message names the file and the key."""
 
 
 class CheckpointError(FadnetError):
@@ -25,3 +47,31 @@ class CheckpointError(FadnetError):
 
 class DataError(FadnetError):
     """A data set folder, image or ground-truth file is missing, corrupt or inconsistent."""
+
+
+class CorruptSampleError(DataError):
+    """One sample cannot be decoded (unreadable image, bad PFM, mismatched sizes).
+
+    Raised while iterating, not when the data set is built, so a training loop can catch it,
+    count it and move on to the next sample. ``path`` names the offending file.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        super().__init__(message)
+        self.path = path
+
+
+class TrainingError(FadnetError):
+    """Training cannot go on (a non-finite loss, a resume that does not match the run)."""
+
+    exit_status = EXIT_FAILURE
+
+
+class SearchError(FadnetError):
+    """A search cannot go on or has nothing to show (e.g. no candidate meets the budget)."""
+
+    exit_status = EXIT_FAILURE
+
+
+class NoFeasibleCandidate(SearchError):
+    """No trial of the study meets the latency budget."""

@@ -11,34 +11,31 @@ pools every scored pixel of the data set.
 
 from __future__ import annotations
 
-import json
-import sys
 from typing import Sequence
 
 from . import cli
-from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, parse_data_spec
+from .cost import resolve_device
+from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
+from .errors import EXIT_OK
 from .evaluation import EvaluationResult, evaluate
-from .inference import load_trained
-
-#: Data sets without a published train/val split are scored whole by default.
-WHOLE_BY_DEFAULT = {"middlebury", "middlebury2014", "eth3d"}
+from .model.inference import load_trained
+from .spec import check_size, resolve_spec
 
 
 def build_parser():  # noqa: ANN201
     p = cli.parser("python -m fadnet_nas.evaluate", __doc__)
-    cli.add_spec_argument(p)
+    cli.add_common_arguments(p, spec=True, size=(256, 512), size_help="of the synthetic pairs (multiples of 64)",
+                             device="auto", progress=True, json_output=True)
+    cli.add_deprecated_alias(p, "--synthetic-size", "--height H --width W", "synthetic_size")
     p.add_argument("--weights", required=True, metavar="FILE", help="checkpoint: our final.pth/last.pth or a released FADNet++ .pth")
     p.add_argument("--data", default="synthetic", help=DATA_HELP)
     p.add_argument("--split", choices=["auto", "train", "val", "all"], default="auto",
-                   help="which part to score; auto = val, or all for Middlebury and ETH3D")
+                   help="which part to score; auto = the data set's default (val, or all for Middlebury and ETH3D)")
     p.add_argument("--reduction", choices=["image", "pixel"], default="image",
                    help="average per-image metrics over images, or pool all pixels")
     p.add_argument("--eval-mode", choices=["pad", "resize"], default="pad",
                    help="bring sizes to multiples of 64 by padding (exact pixels) or by resizing (disparity rescaled)")
     p.add_argument("--max-samples", type=int, default=None, help="score only the first N pairs of each data set")
-    p.add_argument("--synthetic-size", default="256x512", help="HxW of synthetic pairs")
-    cli.add_device_argument(p)
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
     return p
 
 
@@ -57,26 +54,27 @@ def format_table(results: list[EvaluationResult]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .train import parse_size
-
     args = build_parser().parse_args(argv)
-    spec = cli.spec_from_args(args.spec)
-    device = cli.torch_device(args.device)
-    h, w = parse_size(args.synthetic_size)
+    if getattr(args, "synthetic_size", None):
+        args.height, args.width = cli.parse_size(args.synthetic_size, "--synthetic-size")
+    spec = resolve_spec(args.spec)
+    device = resolve_device(args.device, profiles=False).torch_device
+    h, w = check_size(args.height, args.width, exact=True)
     sources = parse_data_spec(args.data)
     model = load_trained(spec, args.weights, device)
     results = []
     for source in sources:
-        split = args.split if args.split != "auto" else ("all" if source.name in WHOLE_BY_DEFAULT else "val")
+        split = args.split if args.split != "auto" else dataset_entry(source.name).eval_split
         dataset = build_dataset([source], split, EvalTransform(mode=args.eval_mode), SyntheticConfig(h, w))
         results.append(evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction,
-                                args.max_samples, progress=not args.json))
-    if args.json:
-        print(json.dumps([r.to_dict() for r in results], indent=2))
-    else:
-        print(format_table(results))
-    return cli.EXIT_OK
+                                args.max_samples, progress=not (args.json or args.no_progress)))
+    report = cli.Reporter(args.json)
+    report.say(format_table(results))
+    report.result([r.to_dict() for r in results])
+    return EXIT_OK
 
+
+console = cli.console(main)
 
 if __name__ == "__main__":
-    sys.exit(cli.run(main))
+    console()

@@ -1,9 +1,53 @@
 """``python -m fadnet_nas.export``: re-export a study's best.yaml, Pareto variants and plot.
 
->>> # python -m fadnet_nas.export --storage sqlite:///studies/fadnet.db --study-name NAME --tiers 25,40,66
+    python -m fadnet_nas.export --study-name NAME --tiers 25,40,66
+    python -m fadnet_nas.export --storage sqlite:///studies/fadnet.db --study-name NAME --names my-agx -o exports
 """
 
-from .search.cli import main_export
+from __future__ import annotations
+
+from typing import Sequence
+
+import optuna
+
+from . import cli
+from .errors import EXIT_OK, UsageError
+from .files.names import safe_name
+from .search.export import export_report, export_study
+from .search.study import DEFAULT_STORAGE, make_storage
+
+
+def build_parser():  # noqa: ANN201
+    p = cli.parser("python -m fadnet_nas.export", __doc__.split("\n\n")[0])
+    p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna storage URL")
+    p.add_argument("--study-name", required=True, help="the study to export")
+    cli.add_common_arguments(p, out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
+                             json_output=True)
+    cli.add_export_arguments(p)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    storage = make_storage(args.storage, create=False)
+    try:
+        study = optuna.load_study(study_name=args.study_name, storage=storage)
+    except KeyError:
+        names = [s.study_name for s in optuna.get_all_study_summaries(storage)]
+        raise UsageError(f"--study-name: no study {args.study_name!r} in {args.storage} "
+                         f"(studies: {', '.join(names) or 'none'})") from None
+    settings = study.user_attrs.get("settings", {})
+    default = f"{str(settings.get('device', 'search')).split(':', 1)[-1]}-{settings.get('budget_ms', 0):g}ms"
+    prefix = safe_name(args.names or default, "--names")
+    report = cli.Reporter(args.json)
+    lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
+    for line in lines:
+        report.say(line)
+    report.result(data)
+    return EXIT_OK
+
+
+console = cli.console(main)
 
 if __name__ == "__main__":
-    main_export()
+    console()

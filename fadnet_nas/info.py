@@ -6,50 +6,43 @@ Examples::
     python -m fadnet_nas.info --spec fadnet-t --height 384 --width 768 --latency --json
     python -m fadnet_nas.info --spec fadnet-s --device agx --latency     # predicted by a device profile
 
-``--device`` is a local torch device (latency is measured), the name of a built-in device
-profile (rtx2070, p40, t4, v100, tx2, agx) or a profile file (latency is predicted by the
-profile's model, see :mod:`fadnet_nas.profiles`).
+``--device`` is a local torch device (latency is measured) or a device profile: a built-in name
+(rtx2070, p40, t4, v100, tx2, agx) or a profile file (latency is predicted by the profile's
+model, see :mod:`fadnet_nas.cost.profiles`).
 """
 
 from __future__ import annotations
 
-import json
-import sys
 from typing import Any, Sequence
 
 import torch
 
 from . import cli
-from .errors import FadnetError
-from .flops import count_macs
-from .latency import measure_latency
+from .cost import count_macs, latency_estimator, measure_latency, resolve_device
+from .errors import EXIT_OK, UsageError
 from .model import build_model
-from .model.padding import InputPadder
-from .profiles import builtin_profile_names, is_profile_reference, resolve_profile
-from .spec import dumps_spec
+from .spec import check_size, dumps_spec, padded_size, resolve_spec
 
 
 def build_parser():  # noqa: ANN201
     p = cli.parser("python -m fadnet_nas.info", __doc__.split("\n\n")[0])
-    cli.add_spec_argument(p)
-    cli.add_size_arguments(p)
-    cli.add_device_argument(p, help_extra=(
-        "; or a device profile to predict latency with: a built-in name "
-        f"({', '.join(builtin_profile_names())}) or a profile YAML file (python -m fadnet_nas.profile writes one)"))
+    cli.add_common_arguments(p, spec=True, size=(576, 960), size_help="other sizes than multiples of 64 are padded",
+                             device="auto", profiles=True, device_help="where latency is measured or predicted",
+                             json_output=True)
     p.add_argument("--latency", action="store_true",
                    help="also give the eval-mode latency on --device (measured on a torch device, predicted by a profile)")
     p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
     p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     return p
 
 
-def describe(spec_arg: str, height: int, width: int, device: str = "cpu", latency: bool = False,
+def describe(spec_arg: str, height: int, width: int, device: str = "auto", latency: bool = False,
              warmup: int = 3, repeats: int = 10) -> dict[str, Any]:
     """Everything ``info`` prints, as a dict (the ``--json`` output)."""
-    spec = cli.spec_from_args(spec_arg)
-    cli.check_size(height, width)
-    run_h, run_w = InputPadder((height, width)).padded_shape
+    spec = resolve_spec(spec_arg)
+    check_size(height, width)
+    run_h, run_w = padded_size(height, width)
+    target = resolve_device(device) if latency else None
     model = build_model(spec)
     params = sum(p.numel() for p in model.parameters())
     compute = count_macs(model, run_h, run_w)
@@ -68,9 +61,9 @@ def describe(spec_arg: str, height: int, width: int, device: str = "cpu", latenc
         "mac_counter": compute.counter,
         "activations": compute.activations,
     }
-    if latency and is_profile_reference(device):
-        profile = resolve_profile(device)
-        predicted = profile.predict_ms(spec, run_h, run_w)
+    if target is not None and target.is_profile:
+        profile = target.profile
+        predicted = latency_estimator(target).estimate(spec, run_h, run_w).latency_ms
         result["latency"] = {
             "source": "predicted", "profile": profile.name, "profile_file": str(profile.path),
             "latency_ms": predicted, "median_ms": predicted, "height": run_h, "width": run_w,
@@ -80,15 +73,8 @@ def describe(spec_arg: str, height: int, width: int, device: str = "cpu", latenc
             "holdout_mape_percent": None if profile.holdout_mape is None else round(profile.holdout_mape, 3),
             "device": profile.description,
         }
-    elif latency:
-        try:
-            target = cli.torch_device(device)
-        except FadnetError as exc:
-            if "not a torch device" not in str(exc):
-                raise
-            raise FadnetError(f"{exc}, nor a device profile (built-in: {', '.join(builtin_profile_names())}; "
-                              "or a profile .yaml file)") from None
-        report = measure_latency(model, run_h, run_w, target, warmup=warmup, repeats=repeats)
+    elif target is not None:
+        report = measure_latency(model, run_h, run_w, target.torch_device, warmup=warmup, repeats=repeats)
         result["latency"] = {**report.to_dict(), "source": "measured"}
     return result
 
@@ -124,21 +110,18 @@ def format_text(info: dict[str, Any], spec_yaml: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.repeats < 1 or args.warmup < 0:
-        print("error: --repeats must be >= 1 and --warmup >= 0", file=sys.stderr)
-        return cli.EXIT_BAD_INPUT
-    info = describe(args.spec, args.height, args.width, args.device, args.latency, args.warmup, args.repeats)
-    if args.json:
-        print(json.dumps(info, indent=2))
-    else:
-        print(format_text(info, dumps_spec(cli.spec_from_args(args.spec))))
-    return cli.EXIT_OK
-
-
-def console() -> None:
-    """Entry point of ``python -m fadnet_nas.info`` and the ``fadnet-info`` script."""
+        raise UsageError("--repeats must be >= 1 and --warmup >= 0")
     torch.set_grad_enabled(False)
-    raise SystemExit(cli.run(main))
+    info = describe(args.spec, args.height, args.width, args.device, args.latency, args.warmup, args.repeats)
+    report = cli.Reporter(args.json)
+    if args.json:
+        report.result(info)
+    else:
+        report.say(format_text(info, dumps_spec(resolve_spec(args.spec))))
+    return EXIT_OK
 
+
+console = cli.console(main)
 
 if __name__ == "__main__":
     console()

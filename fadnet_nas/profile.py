@@ -1,7 +1,7 @@
 """``python -m fadnet_nas.profile``: measure a device and write its latency profile.
 
 Run it on the target device itself. It times a calibration set of specs (ratio pairs E:D of
-one base spec), fits the per-layer latency model of :mod:`fadnet_nas.profiles`, then times
+one base spec), fits the per-layer latency model of :mod:`fadnet_nas.cost.profiles`, then times
 held-out specs it did not fit on and reports how well the model predicts them (MAPE). The
 profile (parameters, every point with its provenance, leave-one-out and held-out errors) is
 written atomically; ``python -m fadnet_nas.info --device FILE --latency`` then predicts any
@@ -16,140 +16,29 @@ Examples::
 
 from __future__ import annotations
 
-import datetime
-import platform
 import sys
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 import torch
 
 from . import cli
-from .errors import FadnetError
-from .latency import measure_latency
-from .model import build_model
-from .model.padding import InputPadder
-from .profiles import BUILTIN_DIR, DeviceProfile, LatencyPoint, calibrate, mape
-from .spec import Spec
-
-DEFAULT_CALIBRATION = "1:1,2:1,4:4,8:8,16:16,2:8,8:2"
-#: With fewer than 3 calibration points the balance P/B gets this prior (MACs/byte, sigma).
-FALLBACK_BALANCE_PRIOR = (10.0, float(np.log(4.0)))
-
-
-def parse_ratio_pairs(text: str, option: str = "--calibration") -> list[tuple[int, int]]:
-    pairs = []
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        try:
-            e, d = (int(v) for v in item.split(":"))
-        except ValueError:
-            raise FadnetError(f"{option}: expected E:D pairs like 1:1,4:4, got {item!r}") from None
-        pairs.append((e, d))
-    if not pairs:
-        raise FadnetError(f"{option}: no E:D pairs given")
-    return pairs
-
-
-def holdout_pairs(count: int, exclude: Sequence[tuple[int, int]], seed: int = 0, max_ratio: int = 16) -> list[tuple[int, int]]:
-    """``count`` distinct random (E, D) pairs in [1, max_ratio]² not in ``exclude`` (seeded)."""
-    rng = np.random.default_rng(seed)
-    pool = [(e, d) for e in range(1, max_ratio + 1) for d in range(1, max_ratio + 1) if (e, d) not in set(exclude)]
-    if count > len(pool):
-        raise FadnetError(f"--holdout: at most {len(pool)} held-out pairs are available, asked for {count}")
-    return [pool[i] for i in rng.choice(len(pool), size=count, replace=False)]
-
-
-def describe_device(device: torch.device) -> str:
-    torch_part = f"PyTorch {torch.__version__}"
-    if device.type == "cuda":
-        cuda = f"CUDA {torch.version.cuda}, cuDNN {torch.backends.cudnn.version()}"
-        return f"{torch.cuda.get_device_name(device)}; {torch_part}, {cuda}"
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu} ({torch.get_num_threads()} threads); {torch_part}"
-
-
-def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, width: int, device: torch.device,
-                   warmup: int = 3, repeats: int = 10, progress: bool = True, label: str = "measuring") -> list[LatencyPoint]:
-    """Time ``base`` with each (E, D) in ``pairs``: one :class:`LatencyPoint` each."""
-    from tqdm import tqdm
-
-    specs = [base.replace(encoder_ratio=e, decoder_ratio=d) for e, d in pairs]  # validate all first
-    description = describe_device(device)
-    today = datetime.date.today().isoformat()
-    # one untimed forward first: the process's first forward pays one-off library set-up
-    measure_latency(build_model(specs[0]), height, width, device, warmup=1, repeats=1)
-    points = []
-    for spec in tqdm(specs, desc=label, unit="spec", disable=not progress, file=sys.stderr):
-        model = build_model(spec)
-        report = measure_latency(model, height, width, device, warmup=warmup, repeats=repeats)
-        del model
-        details = {"repeats": repeats, "warmup": warmup, "min_ms": round(report.min_ms, 4),
-                   "p90_ms": round(report.p90_ms, 4), "threads": report.threads, "torch_device": str(device)}
-        points.append(LatencyPoint(spec, height, width, report.median_ms,
-                                   "python -m fadnet_nas.profile (median of eval-mode forwards, fadnet_nas.latency)",
-                                   today, description, details))
-    return points
-
-
-def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]], holdout: Sequence[tuple[int, int]],
-                   height: int, width: int, device: torch.device, warmup: int = 3, repeats: int = 10,
-                   balance: float | None = None, created_by: str = "", progress: bool = True) -> DeviceProfile:
-    """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile."""
-    points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration")
-    prior = FALLBACK_BALANCE_PRIOR if balance is None and len(points) < 3 else None
-    source = "given (--balance)" if balance is not None else (
-        f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
-    profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
-                        balance_source=source, created_by=created_by)
-    held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out") if holdout else []
-    rows = []
-    for point in held:
-        predicted = profile.model.predict_costs_ms(point.costs())
-        rows.append({"encoder_ratio": point.spec.encoder_ratio, "decoder_ratio": point.spec.decoder_ratio,
-                     "height": height, "width": width, "measured_ms": round(point.latency_ms, 4),
-                     "predicted_ms": round(predicted, 4), "error": round(predicted / point.latency_ms - 1.0, 6),
-                     "source": point.source, "date": point.date, "details": point.details})
-    return DeviceProfile(profile.name, profile.description, profile.model, profile.points, profile.loo_errors,
-                         profile.fit_errors, tuple(rows), created_by)
-
-
-def format_report(profile: DeviceProfile) -> str:
-    m = profile.model
-    lines = [f"profile '{profile.name}': {profile.description}",
-             f"model    P {m.macs_per_s / 1e9:.1f} GMAC/s, B {m.bytes_per_s / 1e9:.2f} GB/s "
-             f"(balance {m.balance_macs_per_byte:.2f} MAC/byte, {m.balance_source}), "
-             f"overhead {m.overhead_ms_per_layer * 1e3:.2f} us/layer"]
-    for point, fit_error, loo in zip(profile.points, profile.fit_errors, list(profile.loo_errors) or [None] * len(profile.points)):
-        loo_text = f", leave-one-out {100 * loo:+.1f} %" if loo is not None else ""
-        predicted = point.latency_ms * (1 + fit_error)
-        lines.append(f"  fit  E={point.spec.encoder_ratio:<2} D={point.spec.decoder_ratio:<2} measured {point.latency_ms:9.2f} ms"
-                     f"  predicted {predicted:9.2f} ms ({100 * fit_error:+.1f} %{loo_text})")
-    if profile.loo_errors:
-        lines.append(f"leave-one-out MAPE {profile.loo_mape:.1f} % on {len(profile.points)} calibration points")
-    for row in profile.holdout:
-        lines.append(f"  held E={row['encoder_ratio']:<2} D={row['decoder_ratio']:<2} measured {row['measured_ms']:9.2f} ms"
-                     f"  predicted {row['predicted_ms']:9.2f} ms ({100 * row['error']:+.1f} %)")
-    if profile.holdout:
-        lines.append(f"held-out MAPE {mape([r['error'] for r in profile.holdout]):.1f} % on {len(profile.holdout)} specs")
-    return "\n".join(lines)
+from .cost import resolve_device
+from .cost.profiles import PROFILES
+from .cost.calibration import DEFAULT_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
+from .errors import EXIT_OK, UsageError
+from .spec import check_size, padded_size, resolve_spec
 
 
 def build_parser():  # noqa: ANN201
     p = cli.parser("python -m fadnet_nas.profile", __doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1])
-    p.add_argument("--device", help="local torch device to measure: cpu, cuda or cuda:N")
+    cli.add_common_arguments(p, spec="fadnet-s", size=(576, 960), size_help="padded to multiples of 64",
+                             device="auto", device_help="the local torch device to measure",
+                             out="the profile YAML to write (with --fit-published: the folder to write the built-in "
+                                 "profiles to; default the package's own)",
+                             progress=True, json_output=True)
+    cli.add_deprecated_alias(p, "--output-dir", "-o/--out", "out")
     p.add_argument("--name", help="profile name (what info --device prints)")
-    p.add_argument("-o", "--output", metavar="FILE", help="profile YAML to write")
-    cli.add_spec_argument(p, required=False)
-    p.set_defaults(spec="fadnet-s")
-    cli.add_size_arguments(p)
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION, help="E:D ratio pairs to fit on")
     p.add_argument("--holdout", type=int, default=5, help="random held-out E:D pairs to measure and predict (0: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the held-out pairs")
@@ -159,44 +48,48 @@ def build_parser():  # noqa: ANN201
                    help="fix the balance P/B (MACs per byte) instead of fitting it")
     p.add_argument("--fit-published", action="store_true",
                    help="instead of measuring: refit the built-in profiles from the FADNet++ paper's runtimes")
-    p.add_argument("--output-dir", default=str(BUILTIN_DIR), help="folder --fit-published writes to")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    report = cli.Reporter(args.json)
     if args.fit_published:
-        from .published import write_published_profiles
+        from .cost.published import write_published_profiles
 
-        for profile in write_published_profiles(Path(args.output_dir)):
-            print(f"{profile.name:8s} loo errors {' '.join(f'{100 * e:+.1f}%' for e in profile.loo_errors)}"
-                  f"  (MAPE {profile.loo_mape:.1f} %) -> {Path(args.output_dir) / (profile.name + '.yaml')}")
-        return cli.EXIT_OK
-    missing = [opt for opt, value in (("--device", args.device), ("--name", args.name), ("-o", args.output)) if not value]
+        folder = Path(args.out) if args.out else PROFILES.folder()
+        profiles = write_published_profiles(folder)
+        for profile in profiles:
+            report.say(f"{profile.name:8s} loo errors {' '.join(f'{100 * e:+.1f}%' for e in profile.loo_errors)}"
+                       f"  (MAPE {profile.loo_mape:.1f} %) -> {folder / (profile.name + '.yaml')}")
+        report.result([p.to_dict() for p in profiles])
+        return EXIT_OK
+    missing = [opt for opt, value in (("--name", args.name), ("-o/--out", args.out)) if not value]
     if missing:
-        raise FadnetError(f"{', '.join(missing)}: required to measure a device (or use --fit-published)")
+        raise UsageError(f"{', '.join(missing)}: required to measure a device (or use --fit-published)")
     if args.repeats < 1 or args.warmup < 0 or args.holdout < 0:
-        raise FadnetError("--repeats must be >= 1, --warmup and --holdout >= 0")
-    if args.balance is not None and args.balance <= 0:
-        raise FadnetError(f"--balance: must be > 0, got {args.balance}")
-    device = cli.torch_device(args.device)
-    cli.check_size(args.height, args.width)
-    height, width = InputPadder((args.height, args.width)).padded_shape
-    base = cli.spec_from_args(args.spec)
+        raise UsageError("--repeats must be >= 1, --warmup and --holdout >= 0")
+    if args.balance is not None and not args.balance > 0:
+        raise UsageError(f"--balance: must be > 0, got {args.balance}")
+    device = resolve_device(args.device, profiles=False).torch_device
+    height, width = padded_size(*check_size(args.height, args.width))
+    base = resolve_spec(args.spec)
     calibration = parse_ratio_pairs(args.calibration)
     if len(calibration) < 2:
-        raise FadnetError("--calibration: give at least 2 E:D pairs")
+        raise UsageError("--calibration: give at least 2 E:D pairs")
     holdout = holdout_pairs(args.holdout, calibration, args.seed)
     command = "python -m fadnet_nas.profile " + " ".join(sys.argv[1:] if argv is None else argv)
+    torch.set_grad_enabled(False)
     profile = profile_device(args.name, base, calibration, holdout, height, width, device, args.warmup,
-                             args.repeats, args.balance, command, progress=not args.quiet)
-    profile.dump(args.output)
-    print(format_report(profile))
-    print(f"wrote {args.output}")
-    return cli.EXIT_OK
+                             args.repeats, args.balance, command, progress=not args.no_progress)
+    profile.dump(args.out)
+    report.say(format_report(profile))
+    report.say(f"wrote {args.out}")
+    report.result(profile.to_dict())
+    return EXIT_OK
 
+
+console = cli.console(main)
 
 if __name__ == "__main__":
-    torch.set_grad_enabled(False)
-    sys.exit(cli.run(main))
+    console()

@@ -3,14 +3,13 @@
 Examples::
 
     python -m fadnet_nas.train --spec spaces/fadnet-t.yaml                 # synthetic data, ~10 min on 2 cores
-    python -m fadnet_nas.train --spec studies/best.yaml --data sceneflow:/data/sceneflow --size 384x768
-    python -m fadnet_nas.train --spec fadnet-t --out runs/t --resume        # continue a stopped run
+    python -m fadnet_nas.train --spec studies/best.yaml --data sceneflow:/data/sceneflow --height 384 --width 768
+    python -m fadnet_nas.train --spec fadnet-t -o runs/t --resume          # continue a stopped run
     torchrun --nproc_per_node 2 -m fadnet_nas.train --spec fadnet-t --steps 20   # DDP
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import sys
@@ -21,25 +20,20 @@ import torch
 import torch.distributed as dist
 
 from . import cli
+from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, parse_data_spec
-from .errors import FadnetError
-from .schedule import BUILTIN, dump_schedule, load_schedule
-from .trainer import TrainConfig, Trainer, TrainingError, summary_table
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FadnetError(f"--size: expected HEIGHTxWIDTH such as 384x768, got {text!r}") from None
-    if h < 64 or w < 64 or h % 64 or w % 64:
-        raise FadnetError(f"--size: height and width must be multiples of 64 (at least 64), got {text}")
-    return h, w
+from .errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
+from .spec import check_size, resolve_spec
+from .training import BUILTIN, TrainConfig, Trainer, dump_schedule, load_schedule, summary_table
 
 
 def build_parser():  # noqa: ANN201
     p = cli.parser("python -m fadnet_nas.train", __doc__)
-    cli.add_spec_argument(p)
+    cli.add_common_arguments(p, spec=True, size=(None, None),
+                             size_help="the training crop, multiples of 64; default 128x256 on synthetic data, else 384x768",
+                             device="auto", device_help="where to train (under torchrun, auto is the process's local GPU)",
+                             out="run folder for checkpoints and metrics; default runs/<spec name>",
+                             progress=True, json_output=True)
     p.add_argument("--data", default="synthetic", help=DATA_HELP)
     p.add_argument("--val-data", default=None, help="validation data (same syntax); default: the val split of --data")
     p.add_argument("--schedule", default=None,
@@ -47,38 +41,36 @@ def build_parser():  # noqa: ANN201
     length = p.add_mutually_exclusive_group()
     length.add_argument("--epochs", type=int, default=None, help="set every round to this many epochs (the lr decay is compressed in proportion)")
     length.add_argument("--steps", type=int, default=None, help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
-    p.add_argument("--size", default=None, help="training crop HxW (multiples of 64); default 128x256 on synthetic data, else 384x768")
     p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
-    p.add_argument("--out", default=None, help="run folder for checkpoints and metrics; default runs/<spec name>")
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pth exactly where it stopped")
-    cli.add_device_argument(p, default="auto", help_extra="; auto = cuda if available (the process's local rank under torchrun)")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, augmentation and initial weights")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     p.add_argument("--val-samples", type=int, default=50, help="validation pairs scored after every epoch (0 = none)")
     p.add_argument("--no-amp", action="store_true", help="disable mixed precision on CUDA")
     p.add_argument("--independent-jitter", action="store_true", help="colour-jitter the two views independently")
-    p.add_argument("--no-progress", action="store_true", help="no tqdm bars (logs still print)")
     return p
 
 
 def _device(value: str, local_rank: int) -> str:
-    if value == "auto":
-        return f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
-    return str(cli.torch_device(value))
+    device = resolve_device(value, profiles=False).torch_device
+    if value == "auto" and device.type == "cuda":
+        return f"cuda:{local_rank}"
+    return str(device)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    spec = cli.spec_from_args(args.spec)
+    spec = resolve_spec(args.spec)
     synthetic_only = all(s.name == "synthetic" for s in parse_data_spec(args.data))
     schedule = load_schedule(args.schedule or ("synthetic" if synthetic_only else "sceneflow"))
     if args.epochs is not None or args.steps is not None:
         if (args.epochs or args.steps or 0) < 1:
-            raise FadnetError("--epochs/--steps: must be at least 1")
+            raise UsageError("--epochs/--steps: must be at least 1")
         schedule = schedule.with_length(epochs=args.epochs, steps=args.steps)
-    size = parse_size(args.size or ("128x256" if synthetic_only else "384x768"))
+    default_h, default_w = (128, 256) if synthetic_only else (384, 768)
+    size = check_size(args.height or default_h, args.width or default_w, exact=True)
     if args.batch_size < 1:
-        raise FadnetError("--batch-size: must be at least 1")
+        raise UsageError("--batch-size: must be at least 1")
 
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -97,9 +89,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  EvalTransform(), synthetic=synthetic, seed=args.seed)
     out = Path(args.out or Path("runs") / spec.name)
     if (out / "last.pth").exists() and not args.resume:
-        raise FadnetError(f"--out: {out} already holds a run; pass --resume to continue it or choose another --out")
+        raise UsageError(f"--out: {out} already holds a run; pass --resume to continue it or choose another --out")
     if args.resume and not (out / "last.pth").exists():
-        raise FadnetError(f"--resume: {out / 'last.pth'} does not exist")
+        raise UsageError(f"--resume: {out / 'last.pth'} does not exist")
 
     config = TrainConfig(
         spec=spec, schedule=schedule, out_dir=out, batch_size=args.batch_size, crop_size=size, device=device,
@@ -110,12 +102,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     trainer = Trainer(config, train_data, val_data)
     if args.resume:
         trainer.resume()
+    report = cli.Reporter(args.json)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         dump_schedule(schedule, out / "schedule.yaml")
-        print(f"training {spec.name} ({spec.content_hash}) on {args.data} with the {schedule.name} schedule "
+        report.say(f"training {spec.name} ({spec.content_hash}) on {args.data} with the {schedule.name} schedule "
               f"({len(schedule.rounds)} rounds), crop {size[0]}x{size[1]}, batch {args.batch_size}x{world_size}, "
-              f"{device}{', AMP' if trainer.amp else ''}; run folder {out}", flush=True)
+                   f"{device}{', AMP' if trainer.amp else ''}; run folder {out}")
+
     def request_stop(signum: int, frame: object) -> None:
         if trainer.stop_requested:  # a second Ctrl-C stops at once
             raise KeyboardInterrupt
@@ -128,23 +122,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         summaries = trainer.run()
     except KeyboardInterrupt:
         if rank == 0:
-            print(f"interrupted: checkpoint saved to {trainer.checkpoint_path}; continue with --resume --out {out}", file=sys.stderr)
-        return 130
-    except TrainingError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return cli.EXIT_FAILURE
+            print(f"interrupted: checkpoint saved to {trainer.checkpoint_path}; continue with --resume --out {out}",
+                  file=sys.stderr)
+        return EXIT_INTERRUPTED
     summary = trainer.finish()
     if rank == 0:
-        print(summary_table(summaries))
+        report.say(summary_table(summaries))
         if len(trainer.skipped):
-            print(f"skipped {len(trainer.skipped)} corrupt sample(s); see the warnings above")
-        print(f"weights: {out / 'final.pth'}; metrics: {out / 'metrics.csv'}")
+            report.say(f"skipped {len(trainer.skipped)} corrupt sample(s); see the warnings above")
+        report.say(f"weights: {out / 'final.pth'}; metrics: {out / 'metrics.csv'}")
         if world_size > 1:
-            print(f"ranks hold identical weights: {'yes' if summary['ranks_identical'] else 'NO'}")
+            report.say(f"ranks hold identical weights: {'yes' if summary['ranks_identical'] else 'NO'}")
+        report.result(summary)
     if world_size > 1:
         dist.destroy_process_group()
-    return cli.EXIT_OK
+    return EXIT_OK
 
+
+console = cli.console(main)
 
 if __name__ == "__main__":
-    sys.exit(cli.run(main))
+    console()

@@ -16,16 +16,17 @@ from .eth3d import ETH3DDataset
 from .kitti import Kitti2012Dataset, Kitti2015Dataset
 from .middlebury import Middlebury2014Dataset, MiddleburyDataset
 from .pfm import read_pfm, write_pfm
-from .registry import DATA_HELP, DATASETS, DataSource, build_dataset, parse_data_spec
-from .sample import SPLITS, CorruptSampleError, Split, StereoSample
+from .registry import DATA_HELP, DATASETS, DatasetEntry, DataSource, build_dataset, dataset_entry, list_datasets, parse_data_spec
+from ..errors import CorruptSampleError
+from .sample import SPLITS, Split, StereoSample
 from .sceneflow import SceneFlowDataset
 from .synthetic import SyntheticConfig, SyntheticStereo, generate_sample
 from .transforms import IMAGENET_MEAN, IMAGENET_STD, ColorJitter, EvalTransform, TrainTransform, to_tensors
 
 __all__ = [
     "DATASETS", "DATA_HELP", "IMAGENET_MEAN", "IMAGENET_STD", "SPLITS", "ColorJitter", "CorruptSampleError",
-    "DataSource", "ETH3DDataset", "EvalTransform", "FileStereoDataset", "Kitti2012Dataset", "Kitti2015Dataset",
+    "DataSource", "DatasetEntry", "ETH3DDataset", "EvalTransform", "FileStereoDataset", "Kitti2012Dataset", "Kitti2015Dataset",
     "Middlebury2014Dataset", "MiddleburyDataset", "SampleFiles", "SceneFlowDataset", "Split", "StereoCalibration",
-    "StereoSample", "SyntheticConfig", "SyntheticStereo", "TrainTransform", "Transform", "build_dataset",
-    "generate_sample", "parse_data_spec", "read_calibration", "read_pfm", "to_tensors", "write_pfm",
+    "StereoSample", "SyntheticConfig", "SyntheticStereo", "TrainTransform", "Transform", "build_dataset", "dataset_entry",
+    "generate_sample", "list_datasets", "parse_data_spec", "read_calibration", "read_pfm", "to_tensors", "write_pfm",
 ]

@@ -9,7 +9,6 @@ Exit status 0 ok, 1 failure, 2 bad usage or input (one ``error: ...`` line on st
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -17,8 +16,8 @@ import cv2
 import numpy as np
 
 from .. import cli
-from ..errors import DataError
-from ..visualize import colorize_disparity, write_png
+from ..errors import EXIT_OK, DataError
+from ..evaluation import colorize_disparity, write_png
 from .registry import DATA_HELP, build_dataset
 from .sample import SPLITS, StereoSample
 from .synthetic import SyntheticConfig
@@ -41,15 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
         "preview", formatter_class=cli.Formatter, help="write left/right/disparity PNGs of a few samples",
         description="Write NNNN_left.png, NNNN_right.png and NNNN_disparity.png for the first samples of a data set.",
     )
-    p.add_argument(
-        "--out", required=True, type=Path, metavar="DIR", default=argparse.SUPPRESS,
-        help="folder to write into (created if missing)",
-    )
+    cli.add_common_arguments(p, size=(256, 512), size_help="of synthetic samples (synthetic data only)",
+                             out="folder to write into (created if missing)", out_required=True, json_output=True)
     p.add_argument("--count", type=int, default=4, help="number of samples to write")
     p.add_argument("--data", default="synthetic", metavar="NAME:PATH", help=DATA_HELP)
     p.add_argument("--split", default="train", choices=SPLITS, help="which split of the data set to preview")
-    p.add_argument("--height", type=int, default=256, help="synthetic sample height in pixels (synthetic data only)")
-    p.add_argument("--width", type=int, default=512, help="synthetic sample width in pixels (synthetic data only)")
     p.add_argument("--max-disp", type=float, default=None, help="largest synthetic disparity in pixels; default min(width/4, 64)")
     p.add_argument("--seed", type=int, default=0, help="synthetic seed: the same seed gives the same samples")
     p.add_argument("--clean", action="store_true", help="synthetic views without the per-camera gain/bias/gamma/noise")
@@ -76,12 +71,16 @@ def preview(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise DataError(f"--height/--width/--max-disp: {exc}") from None
     dataset = build_dataset(args.data, args.split, synthetic=config, seed=args.seed)
-    out = _output_folder(args.out)
+    out = _output_folder(Path(args.out))
+    report = cli.Reporter(args.json)
+    written = []
     for index in range(min(args.count, len(dataset))):
         sample = dataset[index]
         paths = write_preview(sample, out, f"{index:04d}")
-        print(f"{sample.name}: {' '.join(str(p) for p in paths)}")
-    return cli.EXIT_OK
+        report.say(f"{sample.name}: {' '.join(str(p) for p in paths)}")
+        written.append({"sample": sample.name, "files": [str(p) for p in paths]})
+    report.result(written)
+    return EXIT_OK
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,5 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return preview(args)
 
 
+console = cli.console(main)
+
 if __name__ == "__main__":
-    sys.exit(cli.run(main))
+    console()

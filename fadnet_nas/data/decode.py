@@ -12,9 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import DataError
+from ..errors import CorruptSampleError, DataError
 from .pfm import read_pfm
-from .sample import CorruptSampleError
 
 
 def _imread(path: Path, flags: int) -> np.ndarray | None:

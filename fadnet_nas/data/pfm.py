@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_open
+from ..files import atomic_open
 from ..errors import DataError
 
 _WHITESPACE = b" \t\r\n"

@@ -1,7 +1,8 @@
 """Data sets by name, and the ``--data NAME:PATH[,NAME:PATH…]`` option that picks them.
 
-The registry is data: :data:`DATASETS` maps each name to a factory, so adding a data set is
-one entry, and the CLIs never branch on names. Several sources form one concatenated data
+The registry is data: :data:`DATASETS` maps each name to one :class:`DatasetEntry` (how to build
+it, its headline metric, the split scored by default), so adding a data set is one entry, and the
+CLIs never branch on names. Several sources form one concatenated data
 set — the joint fine-tuning mix (e.g. ``kitti2015:/d/k15,kitti2012:/d/k12``).
 
 ``synthetic`` needs no path; ``synthetic:N`` sets its sample count (default 1000 for "train",
@@ -44,11 +45,21 @@ class DataSource:
 
 @dataclass(frozen=True)
 class DatasetEntry:
-    """How to build one registered data set, and whether it reads from a folder."""
+    """Everything about one registered data set: how to build it and how it is scored.
+
+    ``headline`` is the figure its benchmark reports, as (metric, pixels): EPE on ``all`` pixels
+    (SceneFlow, synthetic), D1-all on ``all`` (KITTI), bad-2.0 on ``noc`` (Middlebury), bad-1.0 on
+    ``noc`` (ETH3D). ``cap_max_disp`` drops ground truth at or above the network's ``max_disp``
+    when scoring, as the FADNet++ code does on SceneFlow. ``eval_split`` is what ``evaluate``
+    scores by default: ``val``, or ``all`` for data sets without a published train/val split.
+    """
 
     build: Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]
     needs_path: bool = True
     description: str = ""
+    headline: tuple[str, str] = ("epe", "all")
+    cap_max_disp: bool = False
+    eval_split: Split = "val"
 
 
 def _from_folder(cls: type, **options: Any) -> Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]:
@@ -62,18 +73,42 @@ def _synthetic(source: DataSource, split: Split, transform: Transform | None, co
     return SyntheticStereo(source.count, split, seed=seed, config=config, transform=transform)
 
 
+_SCENEFLOW = dict(headline=("epe", "all"), cap_max_disp=True)
+_KITTI = dict(headline=("d1_all", "all"))
+_MIDDLEBURY = dict(headline=("bad_2", "noc"), eval_split="all")
+
 DATASETS: Mapping[str, DatasetEntry] = {
-    "sceneflow": DatasetEntry(_from_folder(SceneFlowDataset), description="SceneFlow cleanpass; val = FlyingThings3D TEST"),
-    "sceneflow-finalpass": DatasetEntry(
-        _from_folder(SceneFlowDataset, pass_name="finalpass"), description="SceneFlow finalpass; val = FlyingThings3D TEST"
-    ),
-    "kitti2015": DatasetEntry(_from_folder(Kitti2015Dataset), description="KITTI 2015 training; val = every 5th frame"),
-    "kitti2012": DatasetEntry(_from_folder(Kitti2012Dataset), description="KITTI 2012 training; val = every 5th frame"),
-    "middlebury": DatasetEntry(_from_folder(MiddleburyDataset), description="MiddEval3 training (H unless PATH is trainingF/Q)"),
-    "middlebury2014": DatasetEntry(_from_folder(Middlebury2014Dataset), description="Middlebury 2014 <scene>-perfect"),
-    "eth3d": DatasetEntry(_from_folder(ETH3DDataset), description="ETH3D two-view training"),
-    "synthetic": DatasetEntry(_synthetic, needs_path=False, description="procedural FlyingThings3D-like pairs"),
+    "sceneflow": DatasetEntry(_from_folder(SceneFlowDataset), description="SceneFlow cleanpass; val = FlyingThings3D TEST",
+                              **_SCENEFLOW),
+    "sceneflow-finalpass": DatasetEntry(_from_folder(SceneFlowDataset, pass_name="finalpass"),
+                                        description="SceneFlow finalpass; val = FlyingThings3D TEST", **_SCENEFLOW),
+    "kitti2015": DatasetEntry(_from_folder(Kitti2015Dataset), description="KITTI 2015 training; val = every 5th frame",
+                              **_KITTI),
+    "kitti2012": DatasetEntry(_from_folder(Kitti2012Dataset), description="KITTI 2012 training; val = every 5th frame",
+                              **_KITTI),
+    "middlebury": DatasetEntry(_from_folder(MiddleburyDataset),
+                               description="MiddEval3 training (H unless PATH is trainingF/Q)", **_MIDDLEBURY),
+    "middlebury2014": DatasetEntry(_from_folder(Middlebury2014Dataset), description="Middlebury 2014 <scene>-perfect",
+                                   **_MIDDLEBURY),
+    "eth3d": DatasetEntry(_from_folder(ETH3DDataset), description="ETH3D two-view training",
+                          headline=("bad_1", "noc"), eval_split="all"),
+    "synthetic": DatasetEntry(_synthetic, needs_path=False, description="procedural FlyingThings3D-like pairs",
+                              **_SCENEFLOW),
 }
+
+
+def list_datasets() -> list[str]:
+    """Names of the registered data sets."""
+    return list(DATASETS)
+
+
+def dataset_entry(name: str) -> DatasetEntry:
+    """The registry entry of ``name``; an unknown name is a :class:`DataError`."""
+    if name not in DATASETS:
+        close = difflib.get_close_matches(name, DATASETS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise DataError(f"unknown data set {name!r} (known: {', '.join(DATASETS)}){hint}")
+    return DATASETS[name]
 
 
 def _parse_item(item: str, text: str) -> DataSource:

@@ -19,7 +19,6 @@ from typing import Literal, Sequence, TypeVar
 
 import numpy as np
 
-from ..errors import DataError
 
 Split = Literal["train", "val", "all"]
 SPLITS: tuple[str, ...] = ("train", "val", "all")
@@ -29,18 +28,6 @@ SPLITS: tuple[str, ...] = ("train", "val", "all")
 VAL_EVERY = 5
 
 T = TypeVar("T")
-
-
-class CorruptSampleError(DataError):
-    """A single sample could not be decoded (unreadable image, bad PFM, mismatched sizes).
-
-    Raised while iterating, not at construction, so a training loop can catch it, count it and
-    move on to the next sample. ``path`` names the offending file.
-    """
-
-    def __init__(self, message: str, path: str = "") -> None:
-        super().__init__(message)
-        self.path = path
 
 
 @dataclass

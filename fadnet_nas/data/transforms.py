@@ -26,11 +26,12 @@ import cv2
 import numpy as np
 import torch
 
+from ..spec.size import SIZE_MULTIPLE
 from .sample import StereoSample
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-SIZE_MULTIPLE = 64
+
 
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _RGB_TO_YIQ = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]], dtype=np.float32)

@@ -1,7 +1,7 @@
-"""Pad stereo pairs to the network's size rule (multiples of 64), run, crop back.
+"""Pad stereo pairs to the network's size rule (:mod:`fadnet_nas.spec.size`), run, crop back.
 
 Every inference entry point (predict, evaluate, info's latency on odd sizes) goes through
-:class:`InputPadder`, so the divisible-by-64 rule is handled in exactly one place.
+:class:`InputPadder`, so inputs of any size reach the network as multiples of 64.
 """
 
 from __future__ import annotations
@@ -9,8 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-#: Six stride-2 stages: H and W must be multiples of 2**6.
-SIZE_MULTIPLE = 64
+from ..spec.size import SIZE_MULTIPLE, padded_size
 
 
 class InputPadder:
@@ -26,8 +25,8 @@ class InputPadder:
 
     def __init__(self, shape: torch.Size | tuple[int, ...], multiple: int = SIZE_MULTIPLE) -> None:
         self.height, self.width = int(shape[-2]), int(shape[-1])
-        self.pad_h = (-self.height) % multiple
-        self.pad_w = (-self.width) % multiple
+        padded_h, padded_w = padded_size(self.height, self.width, multiple)
+        self.pad_h, self.pad_w = padded_h - self.height, padded_w - self.width
 
     @property
     def padded_shape(self) -> tuple[int, int]:

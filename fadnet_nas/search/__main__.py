@@ -1,6 +1,139 @@
-"""``python -m fadnet_nas.search``: see :mod:`fadnet_nas.search.cli`."""
+"""``python -m fadnet_nas.search``: latency-constrained search over a space of FADNet++ specs.
 
-from .cli import main_search
+    python -m fadnet_nas.search --budget-ms 66 --device agx
+    python -m fadnet_nas.search --budget-ms 40 --device cuda --trials 60 --storage postgresql+psycopg2://host/db
+
+The library behind it is :mod:`fadnet_nas.search` (objective, proxy, study, export).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+from typing import Sequence
+
+import optuna
+
+from .. import cli
+from ..cost import resolve_device
+from ..data import build_dataset
+from ..errors import EXIT_OK, DataError, UsageError
+from ..files.names import safe_name
+from ..spec import check_size, load_spec, load_space
+from ..spec.space import resolve_space_path
+from .export import export_report, export_study
+from .objective import SearchObjective
+from .proxy import ProxyConfig, constant_epe
+from .study import (DEFAULT_STORAGE, SAMPLERS, SearchSettings, enqueue_published, make_sampler, make_storage, open_study,
+                    requeue_interrupted, run_search)
+
+DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 9 min on 2 CPU cores at --device agx (README)
+QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = cli.parser("python -m fadnet_nas.search",
+                   "Latency-constrained search over FADNet++ specs: minimises (EPE, latency_ms) with an Optuna\n"
+                   "study, latency <= --budget-ms as a constraint, then exports best.yaml, the Pareto front as\n"
+                   "named specs and pareto.png. View it live: optuna-dashboard sqlite:///studies/fadnet.db")
+    p.add_argument("--budget-ms", type=float, required=True, help="latency budget in milliseconds (batch 1)")
+    cli.add_common_arguments(p, size=(576, 960), size_help="the resolution latency is priced at (padded to multiples of 64)",
+                             device="auto", profiles=True,
+                             device_help="where latency comes from (a local device: measured here; a profile: predicted)",
+                             out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
+                             progress=True, json_output=True)
+    cli.add_export_arguments(p)
+    p.add_argument("--space", default="ratio-pairs", metavar="FILE",
+                   help="search-space file, or the name of a bundled one (ratio-pairs)")
+    p.add_argument("--trials", type=int, default=None,
+                   help=f"finished trials the study should hold (all workers together; default {DEFAULT_TRIALS}, "
+                        f"--quick {QUICK['trials']})")
+    p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop starting trials after S seconds")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (the proxy training always uses seed 0)")
+    p.add_argument("--sampler", choices=SAMPLERS, default="tpe",
+                   help="tpe: multivariate TPE with constant liar (small integer space, few expensive trials); "
+                        "random; grid (exhaustive); nsga2 (population 8)")
+    p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna RDB storage URL (SQLite, PostgreSQL ...)")
+    p.add_argument("--study-name", default=None, help="study to create or resume; default: derived from space, "
+                                                      "device, budget and resolution")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 4 trials, 1 proxy step per round, 4 training / 2 validation samples")
+    p.add_argument("--proxy-steps", type=int, default=None,
+                   help=f"training steps per round of the accuracy proxy (four rounds; default {DEFAULT_PROXY_STEPS})")
+    p.add_argument("--proxy-device", default="auto", help="torch device the accuracy proxy trains on (auto, cpu, cuda:N)")
+    p.add_argument("--proxy-data", default="synthetic", metavar="NAME[:PATH][,...]",
+                   help="data the accuracy proxy trains and validates on (as train --data; default: the embedded "
+                        "synthetic set)")
+    p.add_argument("--prune-factor", type=float, default=1.2,
+                   help="candidates slower than this x budget are recorded (pruned) without training")
+    p.add_argument("--heartbeat-interval", type=int, default=10, help="seconds between a running trial's heartbeats")
+    p.add_argument("--grace-period", type=int, default=30,
+                   help="a trial without a heartbeat for this long is failed and its parameters retried")
+    p.add_argument("--no-published", action="store_true",
+                   help="do not start a new study with the published variants that lie inside the space "
+                        "(FADNet-T/S/M/++; never done for --sampler grid, which visits every point anyway)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.budget_ms > 0 or args.budget_ms == float("inf"):
+        raise UsageError(f"--budget-ms: must be a positive number of milliseconds, got {args.budget_ms:g}")
+    check_size(args.height, args.width)
+    space = load_space(resolve_space_path(args.space))
+    base = load_spec(space.base)
+    target = resolve_device(args.device)
+    label = target.label
+    trials = args.trials or (QUICK["trials"] if args.quick else DEFAULT_TRIALS)
+    steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
+    if trials < 1 or steps < 1:
+        raise UsageError("--trials and --proxy-steps must be >= 1")
+    try:  # a bad --proxy-data fails here, in one line, before the study opens
+        build_dataset(args.proxy_data, "train")
+    except DataError as exc:
+        raise UsageError("--proxy-data: " + re.sub(r"^--data:? ", "", str(exc))) from None
+    proxy_device = resolve_device(args.proxy_device, profiles=False, option="--proxy-device").torch_device
+    proxy = ProxyConfig(steps=steps, device=str(proxy_device), data=args.proxy_data,
+                        **({k: QUICK[k] for k in ("train_samples", "val_samples", "crop")} if args.quick else {}))
+    resolution = f"{args.height}x{args.width}"
+    short = label.split(":", 1)[-1]
+    name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}"
+                                        + ("-quick" if args.quick else ""))
+    prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "--names")
+    settings = SearchSettings(args.budget_ms, label, resolution, space.name,
+                              {"steps_per_round": proxy.steps, "crop": list(proxy.crop), "batch_size": proxy.batch_size,
+                               "train_samples": proxy.train_samples, "val_samples": proxy.val_samples,
+                               "data": proxy.data}, args.prune_factor)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
+    study = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
+    if "proxy_constant_epe" not in study.user_attrs:
+        study.set_user_attr("proxy_constant_epe", constant_epe(proxy, base.max_disp))
+    report = cli.Reporter(args.json)
+    if args.sampler != "grid" and not args.no_published and not study.get_trials(deepcopy=False):
+        queued = enqueue_published(study, space, base)
+        if queued:
+            report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
+    retried = requeue_interrupted(study)
+    if retried:
+        report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
+    logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
+    report.say(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at "
+               f"{resolution}, proxy {proxy.steps} steps x 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch "
+               f"{proxy.batch_size} (a constant guess scores EPE {study.user_attrs['proxy_constant_epe']:.3f})")
+    objective = SearchObjective(space, base, args.budget_ms, target, args.height, args.width, proxy, storage,
+                                args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
+                                log=report.say)
+    run_search(study, objective, trials, args.timeout, progress=not args.no_progress)
+    lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
+    for line in lines:
+        report.say(line)
+    report.result(data)
+    return EXIT_OK
+
+
+console = cli.console(main)
 
 if __name__ == "__main__":
-    main_search()
+    console()

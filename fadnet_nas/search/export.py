@@ -24,15 +24,11 @@ from typing import Sequence
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from ..atomic import atomic_save, atomic_write_text
-from ..errors import FadnetError
+from ..errors import NoFeasibleCandidate
+from ..files import atomic_save, atomic_write_text
 from ..spec import Spec, dumps_spec, spec_from_dict
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
-
-
-class NoFeasibleCandidate(FadnetError):
-    """No trial of the study meets the latency budget."""
 
 
 @dataclass
@@ -41,6 +37,28 @@ class ExportResult:
     variants: list[tuple[str, Path, FrozenTrial]] = field(default_factory=list)
     plot: Path | None = None
     front: list[FrozenTrial] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        """What a command prints about the export: the front, then every file written."""
+        out = ["", "feasible Pareto front (fastest first):", front_table(self.front), *self.warnings]
+        out.append(f"\nwrote {self.best}")
+        for name, path, trial in self.variants:
+            out.append(f"wrote {path}  ({name}: trial #{trial.number}, EPE {trial.values[0]:.3f}, "
+                       f"{trial.values[1]:.1f} ms)")
+        if self.plot:
+            out.append(f"wrote {self.plot}")
+        return out
+
+    def to_dict(self) -> dict:
+        """The export as JSON-able data (``--json``)."""
+        def point(t: FrozenTrial) -> dict:
+            return {"trial": t.number, "params": dict(t.params), "epe": t.values[0], "latency_ms": t.values[1],
+                    "latency_source": t.user_attrs.get("latency_source"), "gmacs": t.user_attrs.get("gmacs"),
+                    "params_m": t.user_attrs.get("params_m"), "content_hash": t.user_attrs.get("content_hash")}
+        return {"best": str(self.best) if self.best else None, "front": [point(t) for t in self.front],
+                "variants": [{"name": n, "path": str(p), **point(t)} for n, p, t in self.variants],
+                "plot": str(self.plot) if self.plot else None, "warnings": list(self.warnings)}
 
 
 def feasible(trial: FrozenTrial) -> bool:
@@ -147,7 +165,7 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
     out = Path(out)
     front = pareto_front(study)
     if not front:
-        raise NoFeasibleCandidate(fastest_message(study))
+        raise NoFeasibleCandidate(f"{fastest_message(study)}; no best.yaml written")
     result = ExportResult(best=out / "best.yaml", front=front)
     best = min(front, key=lambda t: (t.values[0], t.values[1]))
     _write_spec(study, best, result.best, f"{prefix}-best", "Most accurate feasible spec")
@@ -155,7 +173,7 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
         for tier in sorted(tiers):
             within = [t for t in front if t.values[1] <= tier]
             if not within:
-                print(f"warning: tier {tier:g} ms: no feasible candidate is that fast; no file written")
+                result.warnings.append(f"warning: tier {tier:g} ms: no feasible candidate is that fast; no file written")
                 continue
             trial = min(within, key=lambda t: t.values[0])
             name = f"{prefix}-{tier:g}ms"
@@ -193,6 +211,15 @@ def proxy_check(study: optuna.Study) -> str | None:
         line += ("\nwarning: most candidates have not trained past a constant guess, so their EPE order is mostly "
                  "noise; raise --proxy-steps (the proxy trains faster on a GPU: --proxy-device cuda)")
     return line
+
+
+def export_report(study: optuna.Study, result: ExportResult) -> tuple[list[str], dict]:
+    """What a command shows after an export: text lines (front, proxy check, files) and the same as data."""
+    lines = result.lines()
+    check = proxy_check(study)
+    if check:
+        lines.insert(3, check)
+    return lines, {"study": study.study_name, **result.to_dict(), "proxy_check": check}
 
 
 def front_table(front: Sequence[FrozenTrial]) -> str:

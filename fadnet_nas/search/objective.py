@@ -32,51 +32,58 @@ from __future__ import annotations
 import os
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import optuna
 import torch
-from optuna.storages._heartbeat import is_heartbeat_enabled
+from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, Trial, TrialState
 
-from ..costs import spec_costs
-from ..model import InputPadder, build_model
-from ..profiles import is_profile_reference
-from ..space import SearchSpace
-from ..spec import Spec
-from .latency import device_label, flop_bound_ms, latency_for, peak_macs_per_s
+from ..cost import FlopBound, LatencyEstimator, Target, latency_estimator, spec_costs
+from ..model import build_model
+from ..spec import SearchSpace, Spec, padded_size
+from .optuna_compat import fail_stale_trials, set_dashboard_constraints
 from .proxy import ProxyConfig, proxy_epe
 
 CONSTRAINT_KEY = "latency_over_budget_ms"
-#: The system attribute optuna-dashboard 0.21 reads (Optuna 5 writes ``constraints:<key>``).
-DASHBOARD_CONSTRAINTS_ATTR = "constraints"
 _COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
                  "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe")
 
 
-def set_latency_constraint(trial: Trial, value: float) -> None:
-    """Record ``latency - budget`` where both Optuna 5 and optuna-dashboard 0.21 read it."""
-    trial.set_constraint(CONSTRAINT_KEY, value)
-    trial.study._storage.set_trial_system_attr(trial._trial_id, DASHBOARD_CONSTRAINTS_ATTR, [float(value)])
-
-
 @dataclass
 class SearchObjective:
-    """The callable handed to ``study.optimize``; returns (EPE, latency_ms)."""
+    """The callable handed to ``study.optimize``; returns (EPE, latency_ms).
+
+    ``estimator`` gives a candidate's latency on ``target`` (default: predicted on a profile,
+    measured on a local device); ``bound`` is the FLOP bound used to prune before measuring.
+    """
 
     space: SearchSpace
     base: Spec
     budget_ms: float
-    device_arg: str
+    target: Target
     height: int
     width: int
     proxy: ProxyConfig
+    storage: BaseStorage
     prune_factor: float = 1.2
     name_prefix: str = "search"
     poll_s: float = 1.0
     log: Callable[[str], None] = print
-    peak_macs_per_s: float | None = None  # the FLOP bound's ceiling; measured on first use
+    estimator: LatencyEstimator | None = None
+    bound: FlopBound | None = None
+    _run_size: tuple[int, int] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.estimator = self.estimator or latency_estimator(self.target)
+        self.bound = self.bound or FlopBound(self.target)
+        self._run_size = padded_size(self.height, self.width)
+
+    def set_constraint(self, trial: Trial, value: float) -> None:
+        """Record ``latency - budget`` where both Optuna 5 and optuna-dashboard 0.21 read it."""
+        trial.set_constraint(CONSTRAINT_KEY, value)
+        set_dashboard_constraints(self.storage, trial, [value])
 
     def spec_for(self, trial: Trial) -> Spec:
         changes = {}
@@ -111,8 +118,7 @@ class SearchObjective:
             # Another worker evaluates this spec: wait for it rather than train it twice. A dead
             # worker's trial turns FAIL once its heartbeat is stale; then we evaluate it ourselves.
             time.sleep(self.poll_s)
-            if is_heartbeat_enabled(trial.study._storage):
-                optuna.storages.fail_stale_trials(trial.study)
+            fail_stale_trials(trial.study)
 
     def _reuse(self, trial: Trial, source: FrozenTrial) -> tuple[float, float]:
         for key in _COPIED_ATTRS:
@@ -121,7 +127,7 @@ class SearchObjective:
         trial.set_user_attr("status", "cached")
         trial.set_user_attr("cached_from", source.number)
         latency = float(source.user_attrs["latency_ms"])
-        set_latency_constraint(trial, latency - self.budget_ms)
+        self.set_constraint(trial, latency - self.budget_ms)
         self.log(f"trial {trial.number}: {trial.params} is trial {source.number}'s spec; reused its result")
         if source.state == TrialState.PRUNED:
             raise optuna.TrialPruned(f"over budget (cached from trial {source.number})")
@@ -139,37 +145,35 @@ class SearchObjective:
         if cached is not None:
             return self._reuse(trial, cached)
 
-        costs = spec_costs(spec, *InputPadder((self.height, self.width)).padded_shape)
+        costs = spec_costs(spec, *self._run_size)
         with torch.device("meta"):  # shapes only: no memory, no initialisation cost
             params = sum(p.numel() for p in build_model(spec).parameters())
-        if self.peak_macs_per_s is None:
-            self.peak_macs_per_s = peak_macs_per_s(self.device_arg)
-        bound_ms = flop_bound_ms(costs.macs, self.peak_macs_per_s)
+        bound = self.bound.estimate(spec, self.height, self.width, costs)
         trial.set_user_attr("resolution", f"{self.height}x{self.width}")
         trial.set_user_attr("gflops", costs.macs / 1e9)
         trial.set_user_attr("gmacs", costs.macs / 1e9)
         trial.set_user_attr("params_m", params / 1e6)
-        trial.set_user_attr("latency_bound_ms", bound_ms)
+        trial.set_user_attr("latency_bound_ms", bound.latency_ms)
         limit_ms = self.prune_factor * self.budget_ms
-        if not is_profile_reference(self.device_arg) and bound_ms > limit_ms:
-            trial.set_user_attr("latency_ms", bound_ms)
-            trial.set_user_attr("latency_source", "flop-bound")
-            trial.set_user_attr("device", device_label(self.device_arg))
+        if not self.target.is_profile and bound.latency_ms > limit_ms:
+            trial.set_user_attr("latency_ms", bound.latency_ms)
+            trial.set_user_attr("latency_source", bound.source)
+            trial.set_user_attr("device", bound.device)
             trial.set_user_attr("status", "over-budget")
-            set_latency_constraint(trial, bound_ms - self.budget_ms)
-            self.log(f"trial {trial.number}: {trial.params} needs at least {bound_ms:.1f} ms at the device's peak "
-                     f"rate ({costs.macs / 1e9:.1f} GMACs), over {self.prune_factor:g} x the {self.budget_ms:g} ms "
+            self.set_constraint(trial, bound.latency_ms - self.budget_ms)
+            self.log(f"trial {trial.number}: {trial.params} needs at least {bound.latency_ms:.1f} ms at the device's "
+                     f"peak rate ({costs.macs / 1e9:.1f} GMACs), over {self.prune_factor:g} x the {self.budget_ms:g} ms "
                      f"budget; recorded without measuring or training (pruned)")
             raise optuna.TrialPruned("over budget (FLOP bound)")
 
-        latency = latency_for(spec, self.device_arg, self.height, self.width, costs=costs)
+        latency = self.estimator.estimate(spec, self.height, self.width, costs)
         trial.set_user_attr("latency_ms", latency.latency_ms)
         trial.set_user_attr("latency_source", latency.source)
         trial.set_user_attr("device", latency.device)
         if latency.spread_ms is not None:
             trial.set_user_attr("latency_p10_ms", latency.spread_ms[0])
             trial.set_user_attr("latency_p90_ms", latency.spread_ms[1])
-        set_latency_constraint(trial, latency.latency_ms - self.budget_ms)
+        self.set_constraint(trial, latency.latency_ms - self.budget_ms)
 
         if latency.latency_ms > limit_ms:
             trial.set_user_attr("status", "over-budget")

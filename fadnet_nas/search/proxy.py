@@ -7,7 +7,6 @@ that is what makes caching by content hash sound. No checkpoints are written.
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
 
 import torch
@@ -15,9 +14,8 @@ from torch import nn
 
 from ..data import EvalTransform, SyntheticConfig, build_dataset
 from ..evaluation import evaluate
-from ..schedule import load_schedule
 from ..spec import Spec
-from ..trainer import TrainConfig, Trainer
+from ..training import TrainConfig, Trainer, load_schedule
 
 
 @dataclass(frozen=True)
@@ -33,16 +31,6 @@ class ProxyConfig:
     schedule: str = "synthetic"
     device: str = "cpu"
     seed: int = 0
-
-
-class _ProxyTrainer(Trainer):
-    """A trainer that keeps nothing on disk: the proxy needs the weights only in memory."""
-
-    def save(self) -> None:
-        return None
-
-    def _log_epoch(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003 - the search prints its own table
-        return None
 
 
 def _datasets(config: ProxyConfig):  # noqa: ANN202 - (train, val) torch data sets
@@ -91,13 +79,13 @@ def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
     """
     train, val = _datasets(config)
     schedule = load_schedule(config.schedule).with_length(steps=config.steps)
-    with tempfile.TemporaryDirectory(prefix="fadnet-proxy-") as out:
-        train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=out, batch_size=config.batch_size,
-                                   crop_size=config.crop, device=config.device, seed=config.seed,
-                                   val_samples=config.val_samples, progress=False,
-                                   data_name=config.data.split(":")[0])
-        trainer = _ProxyTrainer(train_config, train, None)
-        trainer.run()
-        result = evaluate(trainer.module, val, train_config.data_name, trainer.device, spec.max_disp,
-                          max_samples=config.val_samples)
+    # in memory (no out_dir: nothing written) and quiet: the search prints its own table
+    train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=config.batch_size,
+                               crop_size=config.crop, device=config.device, seed=config.seed,
+                               val_samples=config.val_samples, progress=False, report=False,
+                               data_name=config.data.split(":")[0])
+    trainer = Trainer(train_config, train, None)
+    trainer.run()
+    result = evaluate(trainer.module, val, train_config.data_name, trainer.device, spec.max_disp,
+                      max_samples=config.val_samples)
     return float(result.all.epe)

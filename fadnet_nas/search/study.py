@@ -22,12 +22,12 @@ from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
 
-from ..errors import FadnetError
-from ..space import SearchSpace
-from ..spec import Spec
-from ..variants import variant, variant_names
+from ..errors import SpecError, UsageError
+from ..spec import SearchSpace, Spec, list_variants, variant
 from .objective import SearchObjective
+from .optuna_compat import fail_stale_trials
 
+DEFAULT_STORAGE = "sqlite:///studies/fadnet.db"
 SAMPLERS = ("tpe", "random", "grid", "nsga2")
 METRIC_NAMES = ["EPE", "latency_ms"]
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -48,25 +48,36 @@ class SearchSettings:
         return asdict(self)
 
 
-def make_storage(url: str, heartbeat_interval: int = 10, grace_period: int = 30, max_retry: int = 3) -> RDBStorage:
-    """An RDB storage (SQLite, PostgreSQL, MySQL URL) with heartbeats and stale-trial retries."""
+def make_storage(url: str, heartbeat_interval: int = 10, grace_period: int = 30, max_retry: int = 3,
+                 create: bool = True) -> RDBStorage:
+    """An RDB storage (SQLite, PostgreSQL, MySQL URL) with heartbeats and stale-trial retries.
+
+    With ``create=False`` a SQLite file that does not exist yet is an error, not a new database.
+    """
     if "://" not in url:
-        raise FadnetError(f"--storage: {url!r} is not a database URL (e.g. sqlite:///studies/fadnet.db, "
-                          "postgresql+psycopg2://user@host/db)")
+        raise UsageError(f"--storage: {url!r} is not a database URL (e.g. sqlite:///studies/fadnet.db, "
+                         "postgresql+psycopg2://user@host/db)")
     if url.startswith("sqlite:///"):
         path = url[len("sqlite:///"):]
-        if path and path != ":memory:":
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        if not path:
+            raise UsageError(f"--storage: {url!r} names no database file (e.g. sqlite:///studies/fadnet.db)")
+        if path != ":memory:":
+            if not create and not Path(path).is_file():
+                raise UsageError(f"--storage: {path}: no such study database")
+            try:
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UsageError(f"--storage: cannot create the folder of {path} ({exc.strerror or exc})") from None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         try:
             return RDBStorage(url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry))
         except ImportError as exc:
-            raise FadnetError(f"--storage: {url}: the database driver is missing ({exc}); "
+            raise UsageError(f"--storage: {url}: the database driver is missing ({exc}); "
                               "for PostgreSQL: pip install -e .[distributed]") from None
         except Exception as exc:  # sqlalchemy's connection errors are many classes
-            raise FadnetError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
+            raise UsageError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
 
 
 def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samplers.BaseSampler:
@@ -91,7 +102,7 @@ def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samp
         return optuna.samplers.GridSampler(grid, seed=seed)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=8)
-    raise FadnetError(f"--sampler: {name!r} is not one of {', '.join(SAMPLERS)}")
+    raise UsageError(f"--sampler: {name!r} is not one of {', '.join(SAMPLERS)}")
 
 
 def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSampler,
@@ -108,7 +119,7 @@ def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSamp
         study.set_user_attr("settings", wanted)
     elif stored != wanted:
         diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
-        raise FadnetError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
+        raise UsageError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
                           f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name")
     return study
 
@@ -123,14 +134,14 @@ def enqueue_published(study: optuna.Study, space: SearchSpace, base: Spec) -> li
     are skipped, so several workers may call this. Returns the queued names.
     """
     queued = []
-    for published in sorted((variant(n) for n in variant_names()), key=lambda v: (v.encoder_ratio, v.decoder_ratio)):
+    for published in sorted((variant(n) for n in list_variants()), key=lambda v: (v.encoder_ratio, v.decoder_ratio)):
         name = published.name
         params = {key: getattr(published, key, None) for key in space.params}
         if any(value not in space.params[key] for key, value in params.items()):
             continue
         try:
             same = base.replace(**params).content_hash == published.content_hash
-        except FadnetError:
+        except SpecError:
             continue
         if same:
             study.enqueue_trial(params, user_attrs={"published": name}, skip_if_exists=True)
@@ -193,6 +204,4 @@ def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, t
         if remaining() == 0.0:
             return
         time.sleep(interval)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            optuna.storages.fail_stale_trials(study)
+        fail_stale_trials(study)

@@ -1,0 +1,16 @@
+"""The shell every command shares: the verb table, the common options, one-line errors.
+
+A command is a top-level module of :mod:`fadnet_nas` (or a package's ``__main__``) with a parser
+and a ``main(argv) -> int``; it is run by :func:`run`, which turns a
+:class:`~fadnet_nas.errors.FadnetError` into ``error: <message>`` on stderr and that error's
+exit status, and Ctrl-C into exit status 130. Library code never imports this package.
+"""
+
+from .options import (Formatter, Reporter, add_common_arguments, add_deprecated_alias, add_export_arguments, parse_size,
+                      parser)
+from .runner import VERBS, console, run
+
+__all__ = [
+    "VERBS", "Formatter", "Reporter", "add_common_arguments", "add_deprecated_alias", "add_export_arguments", "console", "parse_size", "parser",
+    "run",
+]

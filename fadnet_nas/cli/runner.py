@@ -1,0 +1,41 @@
+"""Running a command: the verb table, exit statuses, errors as one line on stderr."""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, Sequence
+
+from ..errors import EXIT_INTERRUPTED, FadnetError
+
+#: Every command: ``python -m <module>`` and the console script ``fadnet-<verb>`` run it.
+VERBS: dict[str, tuple[str, str]] = {
+    "info": ("fadnet_nas.info", "what a spec costs: parameters, MACs, activations, latency"),
+    "train": ("fadnet_nas.train", "train a spec with the four-round schedule"),
+    "evaluate": ("fadnet_nas.evaluate", "score trained weights on stereo benchmarks"),
+    "predict": ("fadnet_nas.predict", "disparity of your own stereo pair"),
+    "search": ("fadnet_nas.search", "latency-constrained search over a space of specs (Optuna)"),
+    "export": ("fadnet_nas.export", "re-export a study's best.yaml, Pareto variants and plot"),
+    "profile": ("fadnet_nas.profile", "measure a device and write its latency profile"),
+    "data": ("fadnet_nas.data", "stereo data tools (preview samples as PNG files)"),
+}
+
+Main = Callable[[Sequence[str] | None], int]
+
+
+def run(main: Main, argv: Sequence[str] | None = None) -> int:
+    """Run a command's ``main``; user errors print one line on stderr and return their exit status."""
+    try:
+        return main(argv)
+    except FadnetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def console(main: Main) -> Callable[[], None]:
+    """The entry point of a console script (and of ``python -m``) for ``main``."""
+    def entry() -> None:
+        raise SystemExit(run(main))
+    return entry

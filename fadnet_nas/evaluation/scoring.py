@@ -1,0 +1,70 @@
+"""Running a model over a data set and scoring it the way each benchmark does.
+
+Scored pixels: ``all`` = pixels with valid ground truth; ``noc`` = the non-occluded ones
+(the data set's mask where it has one, else the same as ``all``). Each data set's registry
+entry (:class:`fadnet_nas.data.DatasetEntry`) gives its headline metric and whether ground
+truth at or above ``max_disp`` is dropped (SceneFlow and the synthetic set, as the FADNet++
+code does); a name outside the registry is scored by EPE on all valid pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from ..data import DATASETS
+from .metrics import MetricAccumulator, Reduction, StereoMetrics
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """Metrics of one data set on ``all`` and ``noc`` pixels, plus its headline figure."""
+
+    name: str
+    all: StereoMetrics
+    noc: StereoMetrics
+    headline_metric: str
+    headline_pixels: str
+
+    @property
+    def headline(self) -> float:
+        return getattr(self.all if self.headline_pixels == "all" else self.noc, self.headline_metric)
+
+    def to_dict(self) -> dict:
+        return {"data": self.name, "headline": {"metric": self.headline_metric, "pixels": self.headline_pixels,
+                                                "value": self.headline},
+                "all": self.all.as_dict(), "noc": self.noc.as_dict()}
+
+
+def evaluate(model: nn.Module, dataset: Dataset, name: str = "synthetic", device: torch.device | str = "cpu",
+             max_disp: float = 192.0, reduction: Reduction = "image", max_samples: int | None = None,
+             progress: bool = False, workers: int = 0) -> EvaluationResult:
+    """Eval-mode metrics of ``model`` over ``dataset`` (items from :class:`EvalTransform`).
+
+    >>> # evaluate(model, build_dataset("synthetic:16", "val", EvalTransform()))  # doctest: +SKIP
+    """
+    entry = DATASETS.get(name)
+    (metric, pixels), cap = (entry.headline, entry.cap_max_disp) if entry else (("epe", "all"), False)
+    device = torch.device(device)
+    was_training = model.training
+    model.eval()
+    every = MetricAccumulator(reduction)
+    nonocc = MetricAccumulator(reduction)
+    count = len(dataset) if max_samples is None else min(max_samples, len(dataset))
+    loader = DataLoader(torch.utils.data.Subset(dataset, range(count)), batch_size=1, num_workers=workers)
+    try:
+        with torch.inference_mode():
+            for batch in tqdm(loader, desc=f"eval {name}", disable=not progress, leave=False):
+                left, right = batch["left"].to(device), batch["right"].to(device)
+                pred = model(left, right).float().cpu()
+                gt = batch["disparity"]
+                keep = gt < max_disp if cap else torch.ones_like(gt, dtype=torch.bool)
+                every.update(pred, gt, batch["valid"] & keep)
+                nonocc.update(pred, gt, batch["nonocc"] & keep)
+    finally:
+        model.train(was_training)
+    return EvaluationResult(name, every.compute(), nonocc.compute(), metric, pixels)

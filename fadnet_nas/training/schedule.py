@@ -1,0 +1,167 @@
+"""The four-round training schedule of FADNet++, as a YAML-able object.
+
+Each round has its own multi-scale loss weights (paper Table 5: early rounds spread the
+weight over coarse scales, the last trains full resolution only), a length in epochs or
+optimizer steps, and a learning-rate policy. The learning rate restarts at ``lr`` at the
+start of every round and is multiplied by ``lr_decay`` every ``lr_decay_every`` epochs (or
+steps, for step-based rounds) — FADNet++'s SceneFlow policy halves it every 10 epochs.
+
+A schedule file::
+
+    optimizer: {betas: [0.9, 0.999], amsgrad: true}
+    rounds:
+      - {weights: [0.32, 0.16, 0.08, 0.04, 0.02, 0.01, 0.005], epochs: 20, lr: 1.0e-4}
+      - ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import SpecError
+from ..files import Fields, atomic_write_text, read_yaml
+
+#: Paper Table 5: loss weights of the seven scales (full resolution first) per round.
+PAPER_WEIGHTS = (
+    (0.32, 0.16, 0.08, 0.04, 0.02, 0.01, 0.005),
+    (0.6, 0.32, 0.08, 0.04, 0.02, 0.01, 0.005),
+    (0.8, 0.16, 0.04, 0.02, 0.01, 0.005, 0.0025),
+    (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+)
+
+
+@dataclass(frozen=True)
+class Round:
+    """One round: loss weights, a length (epochs or steps) and its learning-rate policy."""
+
+    weights: tuple[float, ...]
+    epochs: int | None = None
+    steps: int | None = None
+    lr: float = 1e-4
+    lr_decay: float = 0.5
+    lr_decay_every: int = 10
+
+    def length(self, steps_per_epoch: int) -> tuple[int, int]:
+        """(epochs, steps per epoch) of this round; a step-based round is one epoch long."""
+        if self.steps is not None:
+            return 1, self.steps
+        return int(self.epochs or 0), steps_per_epoch
+
+    def lr_at(self, epoch: int, step: int) -> float:
+        """Learning rate at ``epoch`` (0-based, within the round), or at ``step`` for step rounds."""
+        position = step if self.steps is not None else epoch
+        return self.lr * self.lr_decay ** (position // max(self.lr_decay_every, 1))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The rounds in order, plus the optimizer settings (Adam with AMSGrad, as released)."""
+
+    rounds: tuple[Round, ...]
+    betas: tuple[float, float] = (0.9, 0.999)
+    amsgrad: bool = True
+    weight_decay: float = 0.0
+    name: str = "custom"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "optimizer": {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay},
+            "rounds": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(r).items() if v is not None}
+                       for r in self.rounds],
+        }
+
+    def with_length(self, epochs: int | None = None, steps: int | None = None) -> "Schedule":
+        """Every round set to ``epochs`` epochs or ``steps`` steps (for ``--epochs``/``--steps``).
+
+        The learning-rate decay is compressed with the round: a round that halved its rate
+        every 150 of 300 steps halves it every 5 of 10 steps, so a short run still ends each
+        round at the lower rate instead of stopping mid-way through the first plateau.
+
+        >>> synthetic_schedule().with_length(steps=10).rounds[0].lr_decay_every
+        5
+        """
+        new_length = steps if steps is not None else epochs
+
+        def shortened(r: Round) -> Round:
+            old_length = r.steps if r.steps is not None else r.epochs
+            every = r.lr_decay_every
+            if new_length is not None and old_length:
+                every = max(1, round(r.lr_decay_every * new_length / old_length))
+            return dataclasses.replace(r, epochs=epochs if steps is None else None, steps=steps, lr_decay_every=every)
+
+        return dataclasses.replace(self, rounds=tuple(shortened(r) for r in self.rounds))
+
+
+def sceneflow_schedule() -> Schedule:
+    """The paper's SceneFlow schedule: 20/20/20/30 epochs, lr 1e-4 halved every 10 epochs."""
+    epochs = (20, 20, 20, 30)
+    return Schedule(tuple(Round(w, epochs=e) for w, e in zip(PAPER_WEIGHTS, epochs)), name="sceneflow")
+
+
+def synthetic_schedule() -> Schedule:
+    """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
+
+    Step-based rounds with a larger learning rate (small models on small crops tolerate it),
+    halved every 150 steps; the last round is longer, as in the paper.
+    """
+    steps = (300, 300, 300, 400)
+    return Schedule(tuple(Round(w, steps=s, lr=1e-3, lr_decay_every=150) for w, s in zip(PAPER_WEIGHTS, steps)),
+                    name="synthetic")
+
+
+BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
+
+
+def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
+    """Build and validate a schedule from parsed YAML; errors name ``source`` and the key."""
+    fields = Fields(source, error=SpecError)
+    fields.mapping(data, ("name", "optimizer", "rounds"), required=("rounds",), what="a mapping with 'rounds'")
+    opt = data.get("optimizer") or {}
+    opt_fields = fields.at("optimizer")
+    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay"))
+    betas = tuple(opt_fields.sequence("betas", opt.get("betas", (0.9, 0.999)), length=2))
+    for i, beta in enumerate(betas):
+        opt_fields.number(f"betas[{i}]", beta, minimum=0.0, maximum=0.999999)
+    amsgrad = opt_fields.boolean("amsgrad", opt.get("amsgrad", True))
+    weight_decay = opt_fields.number("weight_decay", opt.get("weight_decay", 0.0), minimum=0.0)
+    raw_rounds = data["rounds"]
+    if not isinstance(raw_rounds, list) or not raw_rounds:
+        raise fields.fail("rounds", "expected a non-empty list")
+    rounds = []
+    round_keys = [f.name for f in dataclasses.fields(Round)]
+    for i, raw in enumerate(raw_rounds):
+        where = fields.at(f"rounds[{i}]")
+        where.mapping(raw, round_keys)
+        weights = raw.get("weights")
+        if not isinstance(weights, list) or len(weights) != 7 or not all(
+                isinstance(w, (int, float)) and not isinstance(w, bool) and 0 <= w < float("inf") for w in weights):
+            raise where.fail("weights", "expected 7 non-negative numbers (full resolution first)")
+        if ("epochs" in raw) == ("steps" in raw):
+            raise fields.fail(f"rounds[{i}]", "give exactly one of epochs or steps")
+        length = {k: where.integer(k, raw[k]) for k in ("epochs", "steps") if k in raw}
+        rate = {k: where.number(k, raw[k], positive=True) for k in ("lr", "lr_decay") if k in raw}
+        if "lr_decay_every" in raw:
+            rate["lr_decay_every"] = where.integer("lr_decay_every", raw["lr_decay_every"])
+        rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
+    return Schedule(tuple(rounds), betas=(float(betas[0]), float(betas[1])), amsgrad=amsgrad,
+                    weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)))
+
+
+def load_schedule(name_or_path: str) -> Schedule:
+    """A built-in schedule (``sceneflow``, ``synthetic``) or a schedule YAML file."""
+    if name_or_path in BUILTIN:
+        return BUILTIN[name_or_path]()
+    path = Path(name_or_path)
+    if not path.is_file() and path.suffix not in (".yaml", ".yml"):
+        raise SpecError(f"--schedule: {name_or_path!r} is neither a file nor a built-in schedule ({', '.join(BUILTIN)})")
+    return schedule_from_dict(read_yaml(path, "schedule"), str(path))
+
+
+def dump_schedule(schedule: Schedule, path: str | Path) -> None:
+    atomic_write_text(path, yaml.safe_dump(schedule.to_dict(), sort_keys=False, default_flow_style=None))

@@ -1,0 +1,417 @@
+"""Training any spec with the four-round FADNet++ schedule; exact stop-and-resume.
+
+Determinism is by position, not by saved random state: the samples of every step and the
+random numbers of their augmentation are functions of (seed, round, epoch, step), so a run
+resumed from any checkpoint sees exactly the batches the uninterrupted run would have seen.
+(RNG states are saved as well, for anything that draws from the global generators.)
+
+A run without an ``out_dir`` trains in memory and writes nothing (the search's accuracy proxy).
+Checkpoints (``last.pth``, written atomically after every epoch, on Ctrl-C and at the end)
+hold model, optimizer, AMP scaler, position (round, epoch, step, global step), RNG states,
+the spec and the schedule. ``final.pth`` holds the trained weights and the spec.
+A non-finite loss stops the run with :class:`TrainingError` and leaves the last good
+checkpoint untouched.
+
+Distributed: one process per device (``torchrun``); rank and world size are passed in by the
+CLI. Gradients are averaged by DistributedDataParallel, each rank trains on its own shard of
+every global batch, and only rank 0 writes files.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from ..data import ColorJitter, StereoSample, TrainTransform
+from ..errors import CorruptSampleError, TrainingError
+from ..evaluation import EvaluationResult, evaluate
+from ..evaluation.metrics import epe as epe_metric
+from ..files import atomic_save, atomic_write_text
+from ..model import build_model
+from ..model.checkpoint import read_checkpoint
+from ..spec import Spec, spec_from_dict
+from .losses import fadnet_loss
+from .schedule import Schedule, schedule_from_dict
+
+@dataclass
+class TrainConfig:
+    """Everything a run needs besides the data sets."""
+
+    spec: Spec
+    schedule: Schedule
+    out_dir: Path | None  # None: train in memory, write nothing (the search's accuracy proxy)
+    batch_size: int = 4
+    crop_size: tuple[int, int] = (384, 768)
+    device: str = "cpu"
+    seed: int = 0
+    workers: int = 0
+    amp: bool | None = None  # None: on for CUDA
+    val_samples: int | None = 50
+    independent_jitter: bool = False
+    rank: int = 0
+    world_size: int = 1
+    progress: bool = True
+    data_name: str = "synthetic"
+    report: bool = True  # print one line per epoch
+
+
+@dataclass
+class Position:
+    """Where a run stands: the next step to run is (round, epoch, step)."""
+
+    round: int = 0
+    epoch: int = 0
+    step: int = 0
+    global_step: int = 0
+
+
+@dataclass
+class RoundSummary:
+    round: int
+    steps: int
+    train_loss: float
+    train_epe: float
+    val_epe: float | None
+    val_d1_all: float | None
+    seconds: float
+
+
+def _mix(*values: int) -> int:
+    """A stable 63-bit seed from integers (Python's hash of ints is not mixed enough)."""
+    digest = hashlib.blake2b(np.asarray(values, dtype=np.int64).tobytes(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") & (2**63 - 1)
+
+
+def step_indices(n: int, global_batch: int, steps: int, seed: int, round_index: int, epoch: int) -> np.ndarray:
+    """Sample indices of every step of an epoch, ``(steps, global_batch)``: shuffled passes."""
+    rng = np.random.default_rng(_mix(seed, round_index, epoch))
+    needed = steps * global_batch
+    passes = [rng.permutation(n) for _ in range(math.ceil(needed / n))]
+    return np.concatenate(passes)[:needed].reshape(steps, global_batch)
+
+
+class _PositionedSamples(Dataset):
+    """Items ``(index, augmentation seed)`` of a base data set, augmented deterministically."""
+
+    def __init__(self, base: Dataset, transform: TrainTransform, items: list[tuple[int, int]]) -> None:
+        self.base, self.transform, self.items = base, transform, items
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> Any:
+        index, seed = self.items[i]
+        try:
+            sample = self.base[int(index)]
+        except CorruptSampleError as exc:
+            return {"corrupt": str(exc)}
+        if not isinstance(sample, StereoSample):
+            raise TypeError("training data sets must be built without a transform")
+        generator = torch.Generator().manual_seed(seed)
+        return dataclasses.replace(self.transform, generator=generator)(sample)
+
+
+def _collate(items: list[dict]) -> dict:
+    good = [item for item in items if "corrupt" not in item]
+    batch: dict[str, Any] = torch.utils.data.default_collate(good) if good else {}
+    batch["corrupt"] = [item["corrupt"] for item in items if "corrupt" in item]
+    return batch
+
+
+def _rng_state() -> dict[str, Any]:
+    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def weights_checksum(model: torch.nn.Module) -> str:
+    """SHA-256 of the parameters: equal on every rank after DDP steps.
+
+    Buffers (BatchNorm running statistics) are left out: each rank updates its own in its
+    forward, and DistributedDataParallel re-broadcasts rank 0's before every forward, which
+    are also the ones rank 0 saves.
+    """
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.named_parameters()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+class Trainer:
+    """Runs the schedule on ``train_data`` and validates on ``val_data`` after every epoch.
+
+    >>> # Trainer(config, build_dataset("synthetic", "train"), build_dataset("synthetic", "val",
+    >>> #         EvalTransform())).run()
+    """
+
+    def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None) -> None:
+        self.config = config
+        self.device = torch.device(config.device)
+        self.train_data, self.val_data = train_data, val_data
+        # the initial weights are a function of the seed alone, whatever ran before in the process
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            self.model = build_model(config.spec).to(self.device)
+        self.module = self.model
+        # one layout for the whole run, so DDP's gradient buckets never see a layout change
+        self.module.inference_memory_format = torch.contiguous_format
+        if config.world_size > 1:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+        schedule = config.schedule
+        self.optimizer = torch.optim.Adam(self.module.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas,
+                                          amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay)
+        self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp)
+        self.position = Position()
+        self.history: list[dict[str, Any]] = []
+        self.summaries: list[RoundSummary] = []
+        self.skipped: list[str] = []
+        self.main = config.rank == 0
+        self.out = Path(config.out_dir) if config.out_dir is not None else None
+        #: whether this process writes the run folder (rank 0 of a run that has one)
+        self.writes = self.main and self.out is not None
+        #: set (e.g. by a SIGINT handler) to checkpoint and stop after the current step
+        self.stop_requested = False
+
+    # checkpoints ---------------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "last.pth"
+
+    def save(self) -> None:
+        if not self.writes:
+            return
+        payload = {
+            "format": "fadnet_nas.train/1",
+            "state_dict": self.module.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "position": dataclasses.asdict(self.position),
+            "rng": _rng_state(),
+            "spec": self.config.spec.to_dict(),
+            "schedule": self.config.schedule.to_dict(),
+            "history": self.history,
+            "summaries": [dataclasses.asdict(s) for s in self.summaries],
+            "skipped": self.skipped,
+        }
+        atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
+
+    def resume(self) -> None:
+        """Continue from ``last.pth``; the spec and schedule must be those of the run."""
+        state = read_checkpoint(self.checkpoint_path)
+        spec = spec_from_dict(state["spec"], source=f"{self.checkpoint_path}: spec")
+        if spec.content_hash != self.config.spec.content_hash:
+            raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
+                                f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
+        if schedule_from_dict(state["schedule"]).rounds != self.config.schedule.rounds:
+            raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
+        self.module.load_state_dict(state["state_dict"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scaler.load_state_dict(state["scaler"])
+        self.position = Position(**state["position"])
+        self.history = list(state["history"])
+        self.summaries = [RoundSummary(**s) for s in state["summaries"]]
+        self.skipped = list(state.get("skipped", []))
+        _set_rng_state(state["rng"])
+
+    # the loop -----------------------------------------------------------------------------
+    def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
+        cfg = self.config
+        global_batch = cfg.batch_size * cfg.world_size
+        indices = step_indices(len(self.train_data), global_batch, steps, cfg.seed, round_index, epoch)
+        items = []
+        for step in range(first_step, steps):
+            for slot in range(cfg.rank * cfg.batch_size, (cfg.rank + 1) * cfg.batch_size):
+                items.append((int(indices[step, slot]), _mix(cfg.seed, round_index, epoch, step, slot)))
+        transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter))
+        return DataLoader(_PositionedSamples(self.train_data, transform, items), batch_size=cfg.batch_size,
+                          num_workers=cfg.workers, collate_fn=_collate, pin_memory=self.device.type == "cuda")
+
+    def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
+        left = batch["left"].to(self.device, non_blocking=True)
+        right = batch["right"].to(self.device, non_blocking=True)
+        gt = batch["disparity"].to(self.device, non_blocking=True)
+        valid = batch["valid"].to(self.device, non_blocking=True)
+        self.optimizer.zero_grad(set_to_none=True)
+        with torch.autocast(self.device.type, enabled=self.amp):
+            initial, final = self.model(left, right)
+        initial = [o.float() for o in initial]
+        final = [o.float() for o in final]
+        loss = fadnet_loss(initial, final, gt, valid, weights, self.config.spec.max_disp)
+        if not torch.isfinite(loss):
+            p = self.position
+            raise TrainingError(f"non-finite loss ({loss.item()}) at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; "
+                                f"stopped, the last good checkpoint is {self.checkpoint_path}")
+        self.scaler.scale(loss).backward()
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        mask = valid & (gt < self.config.spec.max_disp)
+        return loss.item(), epe_metric(final[0].detach(), gt, mask)
+
+    def validate(self) -> EvaluationResult | None:
+        if self.val_data is None or not self.main:
+            return None
+        return evaluate(self.module, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
+                        max_samples=self.config.val_samples)
+
+    def run(self, on_epoch_end: Callable[["Trainer"], None] | None = None) -> list[RoundSummary]:
+        """Train from the current position to the end of the schedule."""
+        cfg = self.config
+        if self.writes:
+            self.out.mkdir(parents=True, exist_ok=True)
+        steps_per_epoch = max(1, len(self.train_data) // (cfg.batch_size * cfg.world_size))
+        rounds = cfg.schedule.rounds
+        try:
+            while self.position.round < len(rounds):
+                self._run_round(rounds, steps_per_epoch, on_epoch_end)
+        except KeyboardInterrupt:
+            self.save()
+            raise
+        return self.summaries
+
+    def _run_round(self, rounds, steps_per_epoch: int, on_epoch_end) -> None:  # noqa: ANN001
+        p = self.position
+        spec_round = rounds[p.round]
+        epochs, steps = spec_round.length(steps_per_epoch)
+        started = time.time()
+        losses: list[float] = []
+        epes: list[float] = []
+        val: EvaluationResult | None = None
+        for _ in range(p.epoch, epochs):
+            self.module.train()
+            bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
+                       desc=f"round {p.round + 1}/{len(rounds)} epoch {p.epoch + 1}/{epochs}", dynamic_ncols=True)
+            for batch in self._loader(p.round, p.epoch, steps, p.step):
+                for message in batch["corrupt"]:
+                    self.skipped.append(message)
+                    tqdm.write(f"warning: skipped corrupt sample ({len(self.skipped)} so far): {message}")
+                lr = spec_round.lr_at(p.epoch, p.step)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = lr
+                if "left" in batch:
+                    loss, epe_value = self._train_step(batch, spec_round.weights)
+                    losses.append(loss)
+                    epes.append(epe_value)
+                    bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
+                p.step += 1
+                p.global_step += 1
+                bar.update(1)
+                if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
+                    bar.close()
+                    raise KeyboardInterrupt
+            bar.close()
+            val = self.validate()
+            self._log_epoch(losses, epes, val, spec_round.lr_at(p.epoch, max(p.step - 1, 0)))
+            p.epoch += 1
+            p.step = 0
+            if p.epoch >= epochs:
+                self.summaries.append(RoundSummary(
+                    p.round + 1, len(losses), float(np.mean(losses[-50:])) if losses else float("nan"),
+                    float(np.mean(epes[-50:])) if epes else float("nan"),
+                    val.all.epe if val else None, val.all.d1_all if val else None, time.time() - started))
+                p.round += 1
+                p.epoch = 0
+            self.save()
+            if on_epoch_end is not None:
+                on_epoch_end(self)
+
+    def _log_epoch(self, losses: list[float], epes: list[float], val: EvaluationResult | None, lr: float) -> None:
+        p = self.position
+        row = {
+            "round": p.round + 1, "epoch": p.epoch + 1, "global_step": p.global_step,
+            "train_loss": float(np.mean(losses[-50:])) if losses else float("nan"),
+            "train_epe": float(np.mean(epes[-50:])) if epes else float("nan"),
+            "val_epe": val.all.epe if val else float("nan"), "val_d1_all": val.all.d1_all if val else float("nan"),
+            "val_bad_3": val.all.bad_3 if val else float("nan"), "lr": lr, "time": time.time(),
+        }
+        self.history.append(row)
+        if not self.main:
+            return
+        if self.config.report:
+            tqdm.write(f"round {row['round']} epoch {row['epoch']}: loss {row['train_loss']:.3f}, train EPE "
+                       f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}, val D1 {row['val_d1_all']:.2f} %")
+        if not self.writes:
+            return
+        path = self.out / "metrics.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self._tensorboard is not None:
+            for key in ("train_loss", "train_epe", "val_epe", "val_d1_all", "lr"):
+                self._tensorboard.add_scalar(key, row[key], p.global_step)
+
+    @property
+    def _tensorboard(self):  # noqa: ANN202 - optional dependency
+        if not hasattr(self, "_tb"):
+            self._tb = None
+            if self.writes:
+                try:
+                    from torch.utils.tensorboard import SummaryWriter
+                except ImportError:  # tensorboard is optional
+                    pass
+                else:
+                    self._tb = SummaryWriter(str(self.out / "tensorboard"))
+        return self._tb
+
+    def finish(self) -> dict[str, Any]:
+        """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
+        checksum = weights_checksum(self.module)
+        checksums = [checksum]
+        if self.config.world_size > 1:
+            gathered: list[str | None] = [None] * self.config.world_size
+            dist.all_gather_object(gathered, checksum)
+            checksums = [str(c) for c in gathered]
+        summary = {
+            "spec": self.config.spec.to_dict(),
+            "content_hash": self.config.spec.content_hash,
+            "rounds": [dataclasses.asdict(s) for s in self.summaries],
+            "global_steps": self.position.global_step,
+            "skipped_corrupt_samples": len(self.skipped),
+            "rank_weight_checksums": checksums,
+            "ranks_identical": len(set(checksums)) == 1,
+            "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
+        }
+        if self.writes:
+            payload = {"state_dict": self.module.state_dict(), "spec": self.config.spec.to_dict(),
+                       "summary": summary}
+            atomic_save(self.out / "final.pth", lambda f: torch.save(payload, f))
+            atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def summary_table(summaries: list[RoundSummary]) -> str:
+    """The per-round table printed at the end of a run."""
+    lines = [f"{'round':>5} {'steps':>6} {'train loss':>10} {'train EPE':>9} {'val EPE':>8} {'val D1 %':>8} {'time s':>7}"]
+    for s in summaries:
+        val_epe = f"{s.val_epe:8.3f}" if s.val_epe is not None else f"{'-':>8}"
+        val_d1 = f"{s.val_d1_all:8.2f}" if s.val_d1_all is not None else f"{'-':>8}"
+        lines.append(f"{s.round:5d} {s.steps:6d} {s.train_loss:10.3f} {s.train_epe:9.3f} {val_epe} {val_d1} {s.seconds:7.0f}")
+    return "\n".join(lines)
