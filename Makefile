@@ -1,10 +1,10 @@
 # Two commands for a fresh machine (each bootstraps .venv when needed):
 #   make run    the main job on the embedded default (search, AGX profile, synthetic data, SQLite)
-#   make test   the test suite
+#   make test   the linter (ruff, configured in pyproject.toml), then the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run train test bench install clean
+.PHONY: run train test lint bench install clean
 
 $(VENV)/.fadnet-installed: pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) EXTRAS=dev bash scripts/bootstrap.sh
@@ -17,7 +17,10 @@ run: install
 train: install
 	$(PY) -m fadnet_nas.train --spec spaces/fadnet-t.yaml --out runs/fadnet-t-synthetic $(if $(wildcard runs/fadnet-t-synthetic/last.pth),--resume,)
 
-test: install
+lint: install
+	$(PY) -m ruff check .
+
+test: lint
 	$(PY) -m pytest -q
 
 bench: install

@@ -9,8 +9,7 @@ and their outputs compared.
 
     python benchmarks/bench_inference.py [--variants fadnet-t,fadnet-s] [--repeats 5]
 
-Reference figures for the released implementation on this class of machine (2 cores,
-PyTorch 2.13 CPU), from the project's issue: T 191 ms, S 221 ms, M 511 ms, ++ 1321 ms.
+The README's "Benchmarks" section keeps the figures of the last run on this class of machine.
 """
 
 from __future__ import annotations
@@ -72,7 +71,8 @@ def main() -> None:
     torch.manual_seed(0)
     peak = matmul_gflops()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; fp32 matmul 2048^3: {peak:.1f} GFLOP/s")
-    header = f"{'variant':9} {'ours ms':>8} {'baseline ms':>11} {'ours/base':>9} {'released ms':>11} {'ours/rel':>8} {'GMAC':>7} {'GMAC/s':>7} {'%peak':>6} {'max|diff|':>9}"
+    header = (f"{'variant':9} {'ours ms':>8} {'baseline ms':>11} {'ours/base':>9} {'released ms':>11} {'ours/rel':>8} "
+              f"{'GMAC':>7} {'GMAC/s':>7} {'%peak':>6} {'max|diff|':>9}")
     print(header)
     for name in args.variants.split(","):
         model = fadnet_nas.build_model(fadnet_nas.variant(name)).eval()

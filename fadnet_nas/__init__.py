@@ -21,8 +21,19 @@ The package by role (each subpackage is library code; the top-level modules are 
 from .errors import CheckpointError, DataError, FadnetError, SpecError
 from .model import FADNet, InputPadder, build_model, run_padded
 from .model.checkpoint import load_checkpoint, save_checkpoint
-from .spec import (CorrelationSpec, Spec, dump_spec, dumps_spec, list_spaces, list_variants, load_spec, search_space,
-                   spec_from_dict, variant, variant_names)
+from .spec import (
+                   CorrelationSpec,
+                   Spec,
+                   dump_spec,
+                   dumps_spec,
+                   list_spaces,
+                   list_variants,
+                   load_spec,
+                   search_space,
+                   spec_from_dict,
+                   variant,
+                   variant_names,
+)
 
 __all__ = [
     "CheckpointError", "CorrelationSpec", "DataError", "FADNet", "FadnetError", "InputPadder",

@@ -11,13 +11,13 @@ pools every scored pixel of the data set.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from . import cli
 from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .errors import EXIT_OK
-from .evaluation import EvaluationResult, evaluate
+from .evaluation import evaluate, format_results
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
 
@@ -39,20 +39,6 @@ def build_parser():  # noqa: ANN201
     return p
 
 
-def format_table(results: list[EvaluationResult]) -> str:
-    head = f"{'data':16} {'pixels':6} {'EPE':>7} {'D1-all':>7} {'bad-1':>7} {'bad-2':>7} {'bad-3':>7} {'bad-4':>7} {'RMS':>7} {'images':>6}"
-    lines = [head]
-    for r in results:
-        for pixels, m in (("all", r.all), ("noc", r.noc)):
-            lines.append(f"{r.name:16} {pixels:6} {m.epe:7.3f} {m.d1_all:7.2f} {m.bad_1:7.2f} {m.bad_2:7.2f} "
-                         f"{m.bad_3:7.2f} {m.bad_4:7.2f} {m.rms:7.3f} {m.num_images:6d}")
-    lines.append("")
-    for r in results:
-        unit = " px" if r.headline_metric == "epe" else " %"
-        lines.append(f"{r.name}: headline {r.headline_metric} on {r.headline_pixels} pixels = {r.headline:.3f}{unit}")
-    return "\n".join(lines)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "synthetic_size", None):
@@ -69,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         results.append(evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction,
                                 args.max_samples, progress=not (args.json or args.no_progress)))
     report = cli.Reporter(args.json)
-    report.say(format_table(results))
+    report.say(format_results(results))
     report.result([r.to_dict() for r in results])
     return EXIT_OK
 

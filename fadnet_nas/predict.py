@@ -11,22 +11,18 @@ disparities in pixels (``--png16`` adds a KITTI-style 16-bit PNG, disparity x 25
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
-import cv2
 import numpy as np
-import torch
 
 from . import cli
 from .cost import resolve_device
 from .data import write_pfm
 from .data.decode import read_rgb
-from .data.transforms import normalize_image
 from .errors import EXIT_OK, DataError, UsageError
 from .evaluation import colorize_disparity, write_png
-from .model import run_padded
-from .model.inference import load_trained
+from .model.inference import load_trained, predict_pair
 from .spec import check_size, resolve_spec
 
 
@@ -43,27 +39,6 @@ def build_parser():  # noqa: ANN201
     p.add_argument("--png16", default=None, help="also write a KITTI-style uint16 PNG (disparity x 256)")
     p.add_argument("--max-disp-colour", type=float, default=None, help="disparity mapped to the top colour; default: the image's largest")
     return p
-
-
-def predict_pair(model: torch.nn.Module, left: np.ndarray, right: np.ndarray, device: torch.device,
-                 size: tuple[int, int] | None = None) -> np.ndarray:
-    """Disparity ``(H, W)`` in pixels for RGB 0..255 views of any (equal) size.
-
-    ``size`` runs the network at ``(height, width)``: the views are resized to it and the
-    disparity is resized back to ``(H, W)`` and scaled by ``W / width``.
-    """
-    height, width = left.shape[:2]
-    if size is not None and size != (height, width):
-        left = cv2.resize(left, (size[1], size[0]), interpolation=cv2.INTER_AREA)
-        right = cv2.resize(right, (size[1], size[0]), interpolation=cv2.INTER_AREA)
-    left_t = normalize_image(left).unsqueeze(0).to(device)
-    right_t = normalize_image(right).unsqueeze(0).to(device)
-    with torch.inference_mode():
-        disparity = run_padded(model, left_t, right_t)[0, 0].float().cpu().numpy()
-    if disparity.shape != (height, width):
-        scale = width / disparity.shape[1]
-        disparity = cv2.resize(disparity, (width, height), interpolation=cv2.INTER_LINEAR) * scale
-    return disparity
 
 
 def main(argv: Sequence[str] | None = None) -> int:

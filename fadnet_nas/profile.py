@@ -17,15 +17,15 @@ Examples::
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import torch
 
 from . import cli
 from .cost import resolve_device
-from .cost.profiles import PROFILES
 from .cost.calibration import DEFAULT_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
+from .cost.profiles import PROFILES
 from .errors import EXIT_OK, UsageError
 from .spec import check_size, padded_size, resolve_spec
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import torch
 import torch.distributed as dist
@@ -39,8 +39,10 @@ def build_parser():  # noqa: ANN201
     p.add_argument("--schedule", default=None,
                    help=f"schedule YAML file or built-in ({', '.join(BUILTIN)}); default: synthetic for synthetic data, else sceneflow")
     length = p.add_mutually_exclusive_group()
-    length.add_argument("--epochs", type=int, default=None, help="set every round to this many epochs (the lr decay is compressed in proportion)")
-    length.add_argument("--steps", type=int, default=None, help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
+    length.add_argument("--epochs", type=int, default=None,
+                        help="set every round to this many epochs (the lr decay is compressed in proportion)")
+    length.add_argument("--steps", type=int, default=None,
+                        help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
     p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pth exactly where it stopped")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, augmentation and initial weights")

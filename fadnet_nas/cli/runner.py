@@ -3,20 +3,21 @@
 from __future__ import annotations
 
 import sys
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from ..errors import EXIT_INTERRUPTED, FadnetError
 
-#: Every command: ``python -m <module>`` and the console script ``fadnet-<verb>`` run it.
+#: Every command: its module (``python -m`` runs it, without ``.__main__``) and what it does; the
+#: console script ``fadnet-<verb>`` and ``python -m fadnet_nas <verb>`` run the same ``main``.
 VERBS: dict[str, tuple[str, str]] = {
     "info": ("fadnet_nas.info", "what a spec costs: parameters, MACs, activations, latency"),
     "train": ("fadnet_nas.train", "train a spec with the four-round schedule"),
     "evaluate": ("fadnet_nas.evaluate", "score trained weights on stereo benchmarks"),
     "predict": ("fadnet_nas.predict", "disparity of your own stereo pair"),
-    "search": ("fadnet_nas.search", "latency-constrained search over a space of specs (Optuna)"),
+    "search": ("fadnet_nas.search.__main__", "latency-constrained search over a space of specs (Optuna)"),
     "export": ("fadnet_nas.export", "re-export a study's best.yaml, Pareto variants and plot"),
     "profile": ("fadnet_nas.profile", "measure a device and write its latency profile"),
-    "data": ("fadnet_nas.data", "stereo data tools (preview samples as PNG files)"),
+    "data": ("fadnet_nas.data.__main__", "stereo data tools (preview samples as PNG files)"),
 }
 
 Main = Callable[[Sequence[str] | None], int]

@@ -10,8 +10,16 @@
   (measured / predicted / FLOP bound) behind one interface.
 """
 
-from .estimator import (FlopBound, LatencyEstimator, LatencyResult, MeasuredLatency, PredictedLatency, Target,
-                        latency_estimator, resolve_device)
+from .estimator import (
+                        FlopBound,
+                        LatencyEstimator,
+                        LatencyResult,
+                        MeasuredLatency,
+                        PredictedLatency,
+                        Target,
+                        latency_estimator,
+                        resolve_device,
+)
 from .layers import SpecCosts, spec_costs
 from .macs import ComputeReport, count_macs
 from .profiles import DeviceProfile, device_profile, list_profiles, load_profile

@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import re
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Iterable
+from typing import Any
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
@@ -119,7 +120,7 @@ def _op_macs(op: str, args: tuple, kwargs: dict, out: list[torch.Tensor]) -> int
 
 
 class _Recorder(TorchDispatchMode):
-    def __init__(self, module_of: "_ModuleTracker") -> None:
+    def __init__(self, module_of: _ModuleTracker) -> None:
         super().__init__()
         self.module_of = module_of
         self.layers: list[LayerCost] = []

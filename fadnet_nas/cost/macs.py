@@ -43,7 +43,8 @@ class ComputeReport:
 
 
 @register_flop_formula(torch.ops.fadnet_nas.correlation)
-def _correlation_flops(left_shape, right_shape, displacements, *args, out_shape=None, **kwargs) -> int:  # noqa: ANN001
+def _correlation_flops(left_shape: tuple[int, ...], right_shape: tuple[int, ...], displacements: int, *args: object,
+                       out_shape: tuple[int, ...] | None = None, **kwargs: object) -> int:
     return 2 * correlation_macs(tuple(left_shape), int(displacements))
 
 

@@ -12,8 +12,9 @@ devices of the FADNet++ paper.
     latency_ms = sum_l max(macs_l / P, bytes_l / B) * 1e3  +  n_layers * c0
 
 over every operator of the eval-mode forward (:mod:`fadnet_nas.cost.layers`: fvcore MACs and
-bytes read + written). ``P`` is the effective MAC rate, ``B`` the effective memory bandwidth, ``c0`` the fixed cost of one operator (kernel launch, framework dispatch). Large
-layers at low resolution (the 1/32, 1/64 encoder blocks, whose weights grow with E²) are
+bytes read + written). ``P`` is the effective MAC rate, ``B`` the effective memory bandwidth,
+``c0`` the fixed cost of one operator (kernel launch, framework dispatch). Large layers at low
+resolution (the 1/32, 1/64 encoder blocks, whose weights grow with E²) are
 compute-bound, while the full- and half-resolution decoder layers (activations that grow
 with D) are memory-bound, so raising E and raising D move the prediction differently.
 
@@ -39,9 +40,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import yaml

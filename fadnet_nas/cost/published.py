@@ -27,8 +27,7 @@ import math
 from pathlib import Path
 
 from ..spec import variant
-from ..spec.published import (PUBLISHED, PUBLISHED_DEVICES, PUBLISHED_HEIGHT, PUBLISHED_WIDTH, RUNTIME_DATE,
-                              RUNTIME_SOURCE)
+from ..spec.published import PUBLISHED, PUBLISHED_DEVICES, PUBLISHED_HEIGHT, PUBLISHED_WIDTH, RUNTIME_DATE, RUNTIME_SOURCE
 from .profiles import PROFILES, DeviceProfile, LatencyPoint, calibrate
 
 BALANCE_PRIOR_SIGMA = math.log(4.0)

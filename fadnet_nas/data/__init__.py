@@ -10,6 +10,7 @@ of it — usually the tensor dict of :class:`TrainTransform` / :class:`EvalTrans
 ['disparity', 'left', 'name', 'nonocc', 'right', 'valid']
 """
 
+from ..errors import CorruptSampleError
 from .base import FileStereoDataset, SampleFiles, Transform
 from .calib import StereoCalibration, read_calibration
 from .eth3d import ETH3DDataset
@@ -17,7 +18,6 @@ from .kitti import Kitti2012Dataset, Kitti2015Dataset
 from .middlebury import Middlebury2014Dataset, MiddleburyDataset
 from .pfm import read_pfm, write_pfm
 from .registry import DATA_HELP, DATASETS, DatasetEntry, DataSource, build_dataset, dataset_entry, list_datasets, parse_data_spec
-from ..errors import CorruptSampleError
 from .sample import SPLITS, Split, StereoSample
 from .sceneflow import SceneFlowDataset
 from .synthetic import SyntheticConfig, SyntheticStereo, generate_sample

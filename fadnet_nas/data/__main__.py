@@ -9,28 +9,15 @@ Exit status 0 ok, 1 failure, 2 bad usage or input (one ``error: ...`` line on st
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
-
-import cv2
-import numpy as np
 
 from .. import cli
 from ..errors import EXIT_OK, DataError
-from ..evaluation import colorize_disparity, write_png
+from .preview import output_folder, write_preview
 from .registry import DATA_HELP, build_dataset
-from .sample import SPLITS, StereoSample
+from .sample import SPLITS
 from .synthetic import SyntheticConfig
-
-
-def write_preview(sample: StereoSample, out: Path, stem: str) -> list[Path]:
-    """Write the left, right and colourised disparity PNGs of ``sample``; return their paths."""
-    paths = [out / f"{stem}_{part}.png" for part in ("left", "right", "disparity")]
-    for image, path in zip((sample.left, sample.right), paths):
-        rgb = np.clip(image, 0, 255).round().astype(np.uint8)
-        write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    write_png(paths[2], colorize_disparity(sample.disparity, sample.valid))
-    return paths
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,17 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     return top
 
 
-def _output_folder(out: Path) -> Path:
-    if out.exists() and not out.is_dir():
-        raise DataError(f"--out {out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DataError(f"--out {out}: cannot create folder ({exc.strerror or exc})") from None
-    return out
-
-
-def preview(args: argparse.Namespace) -> int:
+def _preview(args: argparse.Namespace) -> int:
     if args.count < 1:
         raise DataError(f"--count must be at least 1, got {args.count}")
     if args.seed < 0:
@@ -71,7 +48,7 @@ def preview(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise DataError(f"--height/--width/--max-disp: {exc}") from None
     dataset = build_dataset(args.data, args.split, synthetic=config, seed=args.seed)
-    out = _output_folder(Path(args.out))
+    out = output_folder(Path(args.out))
     report = cli.Reporter(args.json)
     written = []
     for index in range(min(args.count, len(dataset))):
@@ -85,7 +62,7 @@ def preview(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return preview(args)
+    return _preview(args)
 
 
 console = cli.console(main)

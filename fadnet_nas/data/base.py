@@ -9,9 +9,10 @@ decoding happens per item, where failures are :class:`CorruptSampleError`s.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 from torch.utils.data import Dataset

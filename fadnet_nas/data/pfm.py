@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_open
 from ..errors import DataError
+from ..files import atomic_open
 
 _WHITESPACE = b" \t\r\n"
 

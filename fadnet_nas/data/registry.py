@@ -12,9 +12,10 @@ set — the joint fine-tuning mix (e.g. ``kitti2015:/d/k15,kitti2012:/d/k12``).
 from __future__ import annotations
 
 import difflib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from torch.utils.data import ConcatDataset, Dataset
 
@@ -147,7 +148,7 @@ def build_dataset(
     data: str | Sequence[DataSource],
     split: Split = "train",
     transform: Transform | None = None,
-    synthetic: SyntheticConfig = SyntheticConfig(),
+    synthetic: SyntheticConfig | None = None,
     seed: int = 0,
 ) -> Dataset:
     """The data set(s) named by ``data`` for ``split``, concatenated when there are several.
@@ -168,5 +169,6 @@ def build_dataset(
             raise DataError(f"--data: unknown data set {source.name!r} (known: {', '.join(DATASETS)})")
         if DATASETS[source.name].needs_path and source.path is None:
             raise DataError(f"--data: {source.name} needs a folder, as {source.name}:PATH")
-    parts = [DATASETS[s.name].build(s, split, transform, synthetic, seed) for s in sources]
+    config = synthetic if synthetic is not None else SyntheticConfig()
+    parts = [DATASETS[s.name].build(s, split, transform, config, seed) for s in sources]
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)

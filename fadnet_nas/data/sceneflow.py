@@ -20,8 +20,9 @@ occlusion mask, so ``nonocc`` is ``None``.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 

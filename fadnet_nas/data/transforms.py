@@ -19,6 +19,7 @@ worker, so crops differ between workers and ``torch.manual_seed`` makes a run re
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -68,7 +69,11 @@ def to_tensors(sample: StereoSample) -> dict[str, torch.Tensor | str]:
     }
 
 
-def _map_arrays(sample: StereoSample, image_fn, gt_fn, mask_fn, disparity_scale: float = 1.0) -> StereoSample:
+ArrayFn = Callable[[np.ndarray], np.ndarray]
+
+
+def _map_arrays(sample: StereoSample, image_fn: ArrayFn, gt_fn: ArrayFn, mask_fn: ArrayFn,
+                disparity_scale: float = 1.0) -> StereoSample:
     return StereoSample(
         left=image_fn(sample.left),
         right=image_fn(sample.right),

@@ -6,10 +6,10 @@
 """
 
 from .metrics import MetricAccumulator, StereoMetrics, bad, d1_all, epe, rms, stereo_metrics
-from .scoring import EvaluationResult, evaluate
+from .scoring import EvaluationResult, evaluate, format_results
 from .visualize import colorize_disparity, write_png
 
 __all__ = [
     "EvaluationResult", "MetricAccumulator", "StereoMetrics", "bad", "colorize_disparity", "d1_all", "epe",
-    "evaluate", "rms", "stereo_metrics", "write_png",
+    "evaluate", "format_results", "rms", "stereo_metrics", "write_png",
 ]

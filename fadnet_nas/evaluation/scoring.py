@@ -68,3 +68,18 @@ def evaluate(model: nn.Module, dataset: Dataset, name: str = "synthetic", device
     finally:
         model.train(was_training)
     return EvaluationResult(name, every.compute(), nonocc.compute(), metric, pixels)
+
+
+def format_results(results: list[EvaluationResult]) -> str:
+    """The table ``python -m fadnet_nas.evaluate`` prints: every metric on all and noc pixels, then headlines."""
+    head = f"{'data':16} {'pixels':6} {'EPE':>7} {'D1-all':>7} {'bad-1':>7} {'bad-2':>7} {'bad-3':>7} {'bad-4':>7} {'RMS':>7} {'images':>6}"
+    lines = [head]
+    for r in results:
+        for pixels, m in (("all", r.all), ("noc", r.noc)):
+            lines.append(f"{r.name:16} {pixels:6} {m.epe:7.3f} {m.d1_all:7.2f} {m.bad_1:7.2f} {m.bad_2:7.2f} "
+                         f"{m.bad_3:7.2f} {m.bad_4:7.2f} {m.rms:7.3f} {m.num_images:6d}")
+    lines.append("")
+    for r in results:
+        unit = " px" if r.headline_metric == "epe" else " %"
+        lines.append(f"{r.name}: headline {r.headline_metric} on {r.headline_pixels} pixels = {r.headline:.3f}{unit}")
+    return "\n".join(lines)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import difflib
 import importlib.resources
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from ..errors import FadnetError
 

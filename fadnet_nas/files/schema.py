@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import difflib
 import math
-from typing import Any, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 from ..errors import FadnetError
 
@@ -32,7 +33,7 @@ class Fields:
     def __init__(self, source: str, prefix: str = "", error: type[Exception] = FadnetError) -> None:
         self.source, self.prefix, self.error = source, prefix, error
 
-    def at(self, key: str) -> "Fields":
+    def at(self, key: str) -> Fields:
         """The checker of a nested mapping (``correlation`` -> keys ``correlation.*``)."""
         return Fields(self.source, f"{self.prefix}{key}.", self.error)
 

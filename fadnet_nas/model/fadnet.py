@@ -46,7 +46,7 @@ class FADNet(nn.Module):
                 nn.init.ones_(module.weight)
                 nn.init.zeros_(module.bias)
 
-    def train(self, mode: bool = True) -> "FADNet":
+    def train(self, mode: bool = True) -> FADNet:
         """Switch mode; eval mode also switches to ``inference_memory_format``.
 
         oneDNN (CPU) runs NHWC convolutions fastest: channels_last takes about 25 % off
@@ -59,7 +59,7 @@ class FADNet(nn.Module):
         super().train(mode)
         return self.set_memory_format(torch.contiguous_format if mode else self.inference_memory_format)
 
-    def set_memory_format(self, memory_format: torch.memory_format) -> "FADNet":
+    def set_memory_format(self, memory_format: torch.memory_format) -> FADNet:
         """Lay parameters and inputs out as ``memory_format`` (no-op if already so)."""
         if memory_format != getattr(self, "memory_format", None):
             self.to(memory_format=memory_format)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import re
-from typing import Sequence
+from collections.abc import Sequence
 
 import optuna
 
@@ -20,13 +20,22 @@ from ..cost import resolve_device
 from ..data import build_dataset
 from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import safe_name
-from ..spec import check_size, load_spec, load_space
+from ..spec import check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
 from .export import export_report, export_study
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
-from .study import (DEFAULT_STORAGE, SAMPLERS, SearchSettings, enqueue_published, make_sampler, make_storage, open_study,
-                    requeue_interrupted, run_search)
+from .study import (
+    DEFAULT_STORAGE,
+    SAMPLERS,
+    SearchSettings,
+    enqueue_published,
+    make_sampler,
+    make_storage,
+    open_study,
+    requeue_interrupted,
+    run_search,
+)
 
 DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 9 min on 2 CPU cores at --device agx (README)
 QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))

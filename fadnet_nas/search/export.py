@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import io
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import optuna
 from optuna.trial import FrozenTrial, TrialState

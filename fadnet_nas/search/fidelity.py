@@ -9,7 +9,7 @@ trains the same specs with the proxy and with a run several times longer and rep
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 
 def kendall_tau(a: Sequence[float], b: Sequence[float]) -> float:

@@ -9,7 +9,7 @@ optuna-dashboard's own serializer, so a change in either library fails it.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import optuna
 from optuna.storages import BaseStorage

@@ -48,7 +48,7 @@ class _ConstantDisparity(nn.Module):
         super().__init__()
         self.value = value
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:  # noqa: ARG002
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         return torch.full((left.shape[0], 1, *left.shape[2:]), self.value)
 
 

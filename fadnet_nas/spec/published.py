@@ -13,8 +13,8 @@ those runtimes (:mod:`fadnet_nas.cost.published`); the README's table is :func:`
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 #: Devices of the paper's runtime tables, in the tables' order.
 PUBLISHED_DEVICES = ("rtx2070", "p40", "t4", "v100", "tx2", "agx")

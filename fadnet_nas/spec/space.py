@@ -14,9 +14,10 @@ A spec may name a space (``space: ratio-pairs.yaml``); its ratios must then lie 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import SpecError
 from ..files import Fields, read_yaml

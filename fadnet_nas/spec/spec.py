@@ -16,9 +16,10 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -150,7 +151,7 @@ class Spec:
         blob = json.dumps(self.network_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
-    def replace(self, **changes: Any) -> "Spec":
+    def replace(self, **changes: Any) -> Spec:
         """A copy with ``changes`` applied and validated, e.g. ``replace(encoder_ratio=3)``."""
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:

@@ -9,7 +9,7 @@ smooth L1 over pixels with ``0 < gt < max_disp``; the weights change per trainin
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -35,7 +35,7 @@ def multiscale_loss(outputs: Sequence[Tensor], disparity: Tensor, valid: Tensor,
     if len(weights) != len(outputs):
         raise ValueError(f"{len(weights)} loss weights for {len(outputs)} outputs")
     total = outputs[0].new_zeros(())
-    for scale, (output, weight) in enumerate(zip(outputs, weights)):
+    for output, weight in zip(outputs, weights):
         if weight == 0:
             continue
         factor = disparity.shape[-1] // output.shape[-1]

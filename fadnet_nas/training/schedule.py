@@ -76,7 +76,7 @@ class Schedule:
                        for r in self.rounds],
         }
 
-    def with_length(self, epochs: int | None = None, steps: int | None = None) -> "Schedule":
+    def with_length(self, epochs: int | None = None, steps: int | None = None) -> Schedule:
         """Every round set to ``epochs`` epochs or ``steps`` steps (for ``--epochs``/``--steps``).
 
         The learning-rate decay is compressed with the round: a round that halved its rate

@@ -26,9 +26,10 @@ import json
 import math
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -46,6 +47,7 @@ from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
 from .losses import fadnet_loss
 from .schedule import Schedule, schedule_from_dict
+
 
 @dataclass
 class TrainConfig:
@@ -279,7 +281,7 @@ class Trainer:
         return evaluate(self.module, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
                         max_samples=self.config.val_samples)
 
-    def run(self, on_epoch_end: Callable[["Trainer"], None] | None = None) -> list[RoundSummary]:
+    def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
         """Train from the current position to the end of the schedule."""
         cfg = self.config
         if self.writes:

@@ -1,4 +1,4 @@
-# Device latency profile 'rtx2070' (fadnet_nas.profiles): a per-layer roofline model
+# Device latency profile 'rtx2070' (fadnet_nas.cost.profiles): a per-layer roofline model
 # fitted on the points below. Written by: python -m fadnet_nas.profile --fit-published
 format: fadnet_nas.device_profile/1
 name: rtx2070
