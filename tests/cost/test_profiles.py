@@ -11,7 +11,13 @@ import fadnet_nas
 from fadnet_nas.cost.layers import spec_costs
 from fadnet_nas.cost.macs import fvcore_macs
 from fadnet_nas.cost.profiles import (
-    LatencyModel, LatencyPoint, calibrate, device_profile, fit, list_profiles, load_profile,
+    LatencyModel,
+    LatencyPoint,
+    calibrate,
+    device_profile,
+    fit,
+    list_profiles,
+    load_profile,
 )
 from fadnet_nas.cost.published import published_profile
 from fadnet_nas.spec.published import PUBLISHED, PUBLISHED_DEVICES

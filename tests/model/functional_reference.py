@@ -11,7 +11,7 @@ Every width is read off the weights, so one function serves any encoder/decoder 
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import torch
 import torch.nn.functional as F

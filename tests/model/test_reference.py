@@ -7,7 +7,6 @@ released code at any encoder/decoder ratio and input size, in eval and in train 
 
 from __future__ import annotations
 
-
 import pytest
 import torch
 
@@ -29,7 +28,7 @@ def assert_close(ours: torch.Tensor, ref: torch.Tensor, what: str) -> None:
     assert diff <= REL_TOL * scale, f"{what}: max abs diff {diff:.3e} > {REL_TOL} x {scale:.3e}"
 
 
-def assert_all_close(ours, ref, what: str) -> None:  # noqa: ANN001
+def assert_all_close(ours, ref, what: str) -> None:
     assert len(ours) == len(ref) == 7, f"{what}: expected 7 scales, got {len(ours)} and {len(ref)}"
     for s, (a, b) in enumerate(zip(ours, ref)):
         assert_close(a, b, f"{what}[scale 1/{2 ** s}]")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import signal
-import time
 import os
+import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
 import urllib.request
 import uuid
 from pathlib import Path
@@ -26,6 +26,7 @@ from fadnet_nas.search.__main__ import main as search_main
 from fadnet_nas.spec.space import SPACES
 
 from ..helpers import ROOT
+
 # E=2,D=1 ~43.5 ms, E=1,D=1 ~39.3 ms, E=2,D=2 ~47.7 ms predicted on agx at 576x960
 BUDGET_MS = 46
 
@@ -211,7 +212,7 @@ def test_bad_space_file_is_one_line_exit_2(tmp_path):
 
 
 class _Quiet(WSGIRequestHandler):
-    def log_message(self, *args):  # noqa: ANN002
+    def log_message(self, *args):
         pass
 
 

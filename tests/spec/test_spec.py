@@ -10,24 +10,16 @@ import yaml
 import fadnet_nas
 from fadnet_nas import SpecError, load_spec
 from fadnet_nas.spec import dumps_spec
+from fadnet_nas.spec.published import PUBLISHED
 
 from ..helpers import ROOT, reference_file, run_cli
 
-PUBLISHED = {"fadnet-t": (2, 1, 1.65), "fadnet-s": (4, 4, 7.82), "fadnet-m": (8, 8, 31.15), "fadnet++": (16, 16, 124.38)}
-
 
 def test_bundled_variants_are_named():
-    assert set(PUBLISHED) <= set(fadnet_nas.variant_names())
-    assert "ratio-pairs" not in fadnet_nas.variant_names()
-
-
-@pytest.mark.parametrize("name", sorted(PUBLISHED))
-def test_variant_has_published_ratios_and_parameter_count(name):
-    spec = fadnet_nas.variant(name)
-    e, d, millions = PUBLISHED[name]
-    assert (spec.encoder_ratio, spec.decoder_ratio) == (e, d)
-    model = fadnet_nas.build_model(spec)
-    assert round(sum(p.numel() for p in model.parameters()) / 1e6, 2) == millions
+    # ratios and parameter counts of each published variant: tests/spec/test_published.py
+    assert set(PUBLISHED) <= set(fadnet_nas.list_variants())
+    assert fadnet_nas.variant_names() == fadnet_nas.list_variants()
+    assert "ratio-pairs" not in fadnet_nas.list_variants() and fadnet_nas.list_spaces() == ["ratio-pairs"]
 
 
 def _reference_shapes() -> dict[str, dict[str, tuple[int, ...]]]:
