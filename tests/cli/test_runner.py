@@ -7,8 +7,18 @@ import json
 import pytest
 
 from fadnet_nas.cli import VERBS, run
-from fadnet_nas.errors import (CheckpointError, CorruptSampleError, DataError, FadnetError, NoFeasibleCandidate,
-                               ProfileError, SearchError, SpecError, TrainingError, UsageError)
+from fadnet_nas.errors import (
+    CheckpointError,
+    CorruptSampleError,
+    DataError,
+    FadnetError,
+    NoFeasibleCandidate,
+    ProfileError,
+    SearchError,
+    SpecError,
+    TrainingError,
+    UsageError,
+)
 
 from ..helpers import run_cli
 
