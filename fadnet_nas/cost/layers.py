@@ -31,15 +31,13 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import torch
-from torch.utils._python_dispatch import TorchDispatchMode
-from torch.utils._pytree import tree_flatten
 
 from ..model import build_model
 from ..model.correlation import correlation_macs
 from ..spec import Spec
+from .dispatch import TorchDispatchMode, tensors_in
 
 HALVES = ("encoder", "decoder", "other")
 _DECODER_PART = re.compile(r"^(upconv\d|iconv\d|pred_flow\d|pred_res\d|upflow\dto\d)$")
@@ -97,11 +95,6 @@ def _numel(shape: Iterable[int]) -> int:
     return n
 
 
-def _tensors(values: Any) -> list[torch.Tensor]:
-    flat, _ = tree_flatten(values)
-    return [v for v in flat if isinstance(v, torch.Tensor)]
-
-
 def _op_macs(op: str, args: tuple, kwargs: dict, out: list[torch.Tensor]) -> int:
     if op in ("conv2d", "convolution", "conv_transpose2d"):
         x, w = args[0], args[1]
@@ -130,7 +123,7 @@ class _Recorder(TorchDispatchMode):
         result = func(*args, **kwargs)
         if getattr(func, "is_view", False):
             return result
-        inputs, outputs = _tensors((args, kwargs)), _tensors(result)
+        inputs, outputs = tensors_in((args, kwargs)), tensors_in(result)
         name = func.__name__.split(".")[0] if hasattr(func, "__name__") else str(func)
         if not outputs or (not name.endswith("_") and any(o is i for o in outputs for i in inputs)):
             return result  # e.g. contiguous() on a tensor already in that layout
