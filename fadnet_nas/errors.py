@@ -61,6 +61,12 @@ class CorruptSampleError(DataError):
         self.path = path
 
 
+class OutputError(FadnetError):
+    """A result cannot be written: the output folder is not writable, or the disk is full."""
+
+    exit_status = EXIT_FAILURE
+
+
 class TrainingError(FadnetError):
     """Training cannot go on (a non-finite loss, a resume that does not match the run)."""
 
@@ -75,3 +81,10 @@ class SearchError(FadnetError):
 
 class NoFeasibleCandidate(SearchError):
     """No trial of the study meets the latency budget."""
+
+
+class CandidateFailed(SearchError):
+    """One search candidate could not be scored (its training diverged, its EPE is not finite).
+
+    The trial is recorded as failed and the search goes on; too many in a row stop it.
+    """

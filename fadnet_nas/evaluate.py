@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from . import cli
 from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
-from .errors import EXIT_OK
+from .errors import EXIT_OK, UsageError
 from .evaluation import evaluate, format_results
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
@@ -27,6 +27,9 @@ def build_parser():  # noqa: ANN201
     cli.add_common_arguments(p, spec=True, size=(256, 512), size_help="of the synthetic pairs (multiples of 64)",
                              device="auto", progress=True, json_output=True)
     cli.add_deprecated_alias(p, "--synthetic-size", "--height H --width W", "synthetic_size")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="UNSAFE: load --weights even if it holds arbitrary Python objects (loading such a file can run "
+                        "code); only for files whose source you trust")
     p.add_argument("--weights", required=True, metavar="FILE", help="checkpoint: our final.pth/last.pth or a released FADNet++ .pth")
     p.add_argument("--data", default="synthetic", help=DATA_HELP)
     p.add_argument("--split", choices=["auto", "train", "val", "all"], default="auto",
@@ -41,13 +44,15 @@ def build_parser():  # noqa: ANN201
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.max_samples is not None and args.max_samples < 1:
+        raise UsageError(f"--max-samples: must be at least 1, got {args.max_samples}")
     if getattr(args, "synthetic_size", None):
         args.height, args.width = cli.parse_size(args.synthetic_size, "--synthetic-size")
     spec = resolve_spec(args.spec)
     device = resolve_device(args.device, profiles=False).torch_device
     h, w = check_size(args.height, args.width, exact=True)
     sources = parse_data_spec(args.data)
-    model = load_trained(spec, args.weights, device)
+    model = load_trained(spec, args.weights, device, trust=args.trust_checkpoint)
     results = []
     for source in sources:
         split = args.split if args.split != "auto" else dataset_entry(source.name).eval_split

@@ -12,7 +12,7 @@ import optuna
 
 from . import cli
 from .errors import EXIT_OK, UsageError
-from .files.names import safe_name
+from .files.names import output_folder, safe_name
 from .search.export import export_report, export_study
 from .search.study import DEFAULT_STORAGE, make_storage
 
@@ -39,6 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = study.user_attrs.get("settings", {})
     default = f"{str(settings.get('device', 'search')).split(':', 1)[-1]}-{settings.get('budget_ms', 0):g}ms"
     prefix = safe_name(args.names or default, "--names")
+    output_folder(args.out)
     report = cli.Reporter(args.json)
     lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
     for line in lines:

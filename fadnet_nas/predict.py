@@ -22,8 +22,12 @@ from .data import write_pfm
 from .data.decode import read_rgb
 from .errors import EXIT_OK, DataError, UsageError
 from .evaluation import colorize_disparity, write_png
+from .files.names import output_file
 from .model.inference import load_trained, predict_pair
-from .spec import check_size, resolve_spec
+from .spec import check_size, padded_size, resolve_spec
+
+#: The default bound on the pixels predict runs the network on: 6 MP (a Middlebury full-size pair).
+MAX_PIXELS = 6e6
 
 
 def build_parser():  # noqa: ANN201
@@ -32,12 +36,19 @@ def build_parser():  # noqa: ANN201
                              size_help="run the network at this size instead of the images' own (both or neither)",
                              device="auto", out="colourised disparity PNG to write", out_required=True,
                              json_output=True)
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="UNSAFE: load --weights even if it holds arbitrary Python objects (loading such a file can run "
+                        "code); only for files whose source you trust")
     p.add_argument("--weights", required=True, metavar="FILE", help="checkpoint to load")
     p.add_argument("left", help="left image (any format OpenCV reads)")
     p.add_argument("right", help="right image, same size as the left")
     p.add_argument("--pfm", default=None, help="also write the raw disparity as PFM")
     p.add_argument("--png16", default=None, help="also write a KITTI-style uint16 PNG (disparity x 256)")
-    p.add_argument("--max-disp-colour", type=float, default=None, help="disparity mapped to the top colour; default: the image's largest")
+    p.add_argument("--max-disp-colour", type=float, default=None,
+                   help="disparity mapped to the top colour; default: the image's largest")
+    p.add_argument("--max-pixels", type=float, default=MAX_PIXELS,
+                   help="refuse to run the network on more pixels than this (padded size), since memory grows with "
+                        "it (FADNet-S needs about 5 GB at 12 MP); 0 lifts the bound")
     return p
 
 
@@ -50,13 +61,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--height/--width: give both or neither")
     if args.height is not None:
         size = check_size(args.height, args.width)
+    for option, out in (("-o/--out", args.out), ("--pfm", args.pfm), ("--png16", args.png16)):
+        if out is not None:
+            output_file(out, option)
     left, right = read_rgb(Path(args.left)), read_rgb(Path(args.right))
     if left.shape != right.shape:
         raise DataError(f"{args.right}: is {right.shape[1]}x{right.shape[0]} but {args.left} is {left.shape[1]}x{left.shape[0]}")
-    for out in (args.out, args.pfm, args.png16):
-        if out is not None and Path(out).is_dir():
-            raise DataError(f"{out}: is a folder; give a file name")
-    model = load_trained(spec, args.weights, device)
+    run_h, run_w = padded_size(*(size or left.shape[:2]))
+    if args.max_pixels and run_h * run_w > args.max_pixels:
+        raise UsageError(f"{args.left}: running at {run_w}x{run_h} is {run_h * run_w / 1e6:.1f} MP, more than --max-pixels "
+                         f"{args.max_pixels / 1e6:.1f} MP; run smaller with --height/--width, or lift the bound with "
+                         "--max-pixels 0")
+    model = load_trained(spec, args.weights, device, trust=args.trust_checkpoint)
     disparity = predict_pair(model, left, right, device, size)
     write_png(args.out, colorize_disparity(disparity, max_disp=args.max_disp_colour))
     written = [args.out]

@@ -27,6 +27,7 @@ from .cost import resolve_device
 from .cost.calibration import DEFAULT_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
 from .cost.profiles import PROFILES
 from .errors import EXIT_OK, UsageError
+from .files.names import output_file
 from .spec import check_size, padded_size, resolve_spec
 
 
@@ -71,6 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--repeats must be >= 1, --warmup and --holdout >= 0")
     if args.balance is not None and not args.balance > 0:
         raise UsageError(f"--balance: must be > 0, got {args.balance}")
+    output_file(args.out)  # before measuring: an unwritable destination fails now
     device = resolve_device(args.device, profiles=False).torch_device
     height, width = padded_size(*check_size(args.height, args.width))
     base = resolve_spec(args.spec)

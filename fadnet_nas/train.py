@@ -23,6 +23,7 @@ from . import cli
 from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, parse_data_spec
 from .errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
+from .files.names import output_folder, safe_name
 from .spec import check_size, resolve_spec
 from .training import BUILTIN, TrainConfig, Trainer, dump_schedule, load_schedule, summary_table
 
@@ -45,6 +46,9 @@ def build_parser():  # noqa: ANN201
                         help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
     p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pth exactly where it stopped")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="UNSAFE: let --resume load a checkpoint that holds arbitrary Python objects (loading such a "
+                        "file can run code); only for files whose source you trust")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, augmentation and initial weights")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     p.add_argument("--val-samples", type=int, default=50, help="validation pairs scored after every epoch (0 = none)")
@@ -89,7 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.val_samples > 0:
         val_data = build_dataset(args.val_data or args.data, "val" if args.val_data is None else "all",
                                  EvalTransform(), synthetic=synthetic, seed=args.seed)
-    out = Path(args.out or Path("runs") / spec.name)
+    out = Path(args.out) if args.out else Path("runs") / safe_name(spec.name, "spec name")
+    if rank == 0:  # a file in its place or an unwritable folder fails now, not after the first epoch
+        output_folder(out)
     if (out / "last.pth").exists() and not args.resume:
         raise UsageError(f"--out: {out} already holds a run; pass --resume to continue it or choose another --out")
     if args.resume and not (out / "last.pth").exists():
@@ -103,23 +109,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     trainer = Trainer(config, train_data, val_data)
     if args.resume:
-        trainer.resume()
+        trainer.resume(trust=args.trust_checkpoint)
     report = cli.Reporter(args.json)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         dump_schedule(schedule, out / "schedule.yaml")
         report.say(f"training {spec.name} ({spec.content_hash}) on {args.data} with the {schedule.name} schedule "
-              f"({len(schedule.rounds)} rounds), crop {size[0]}x{size[1]}, batch {args.batch_size}x{world_size}, "
+                   f"({len(schedule.rounds)} rounds), crop {size[0]}x{size[1]}, batch {args.batch_size}x{world_size}, "
                    f"{device}{', AMP' if trainer.amp else ''}; run folder {out}")
 
-    def request_stop(signum: int, frame: object) -> None:
-        if trainer.stop_requested:  # a second Ctrl-C stops at once
+    def on_sigint(signum: int, frame: object) -> None:
+        first = not trainer.stop_requested
+        if trainer.request_stop():
             raise KeyboardInterrupt
-        trainer.stop_requested = True
         if rank == 0:
-            print("stopping after this step (Ctrl-C again to stop at once) ...", file=sys.stderr, flush=True)
+            print("stopping after this step (Ctrl-C again to stop at once) ..." if first else
+                  "finishing this step's update first, then stopping ...", file=sys.stderr, flush=True)
 
-    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGINT, on_sigint)
     try:
         summaries = trainer.run()
     except KeyboardInterrupt:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from .. import cli
 from ..errors import EXIT_OK, DataError
-from .preview import output_folder, write_preview
+from ..files.names import output_folder
+from .preview import write_preview
 from .registry import DATA_HELP, build_dataset
 from .sample import SPLITS
 from .synthetic import SyntheticConfig

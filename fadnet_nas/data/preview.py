@@ -7,7 +7,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import DataError
 from ..evaluation.visualize import colorize_disparity, write_png
 from .sample import StereoSample
 
@@ -20,14 +19,3 @@ def write_preview(sample: StereoSample, out: Path, stem: str) -> list[Path]:
         write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     write_png(paths[2], colorize_disparity(sample.disparity, sample.valid))
     return paths
-
-
-def output_folder(out: Path) -> Path:
-    """``out``, created if missing; a file in its place or a folder that cannot be made is a :class:`DataError`."""
-    if out.exists() and not out.is_dir():
-        raise DataError(f"--out {out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise DataError(f"--out {out}: cannot create folder ({exc.strerror or exc})") from None
-    return out

@@ -74,6 +74,9 @@ def _synthetic(source: DataSource, split: Split, transform: Transform | None, co
     return SyntheticStereo(source.count, split, seed=seed, config=config, transform=transform)
 
 
+#: The largest ``synthetic:N`` (scenes are generated on the fly, but indices must stay sane).
+MAX_SYNTHETIC_SAMPLES = 10_000_000
+
 _SCENEFLOW = dict(headline=("epe", "all"), cap_max_disp=True)
 _KITTI = dict(headline=("d1_all", "all"))
 _MIDDLEBURY = dict(headline=("bad_2", "noc"), eval_split="all")
@@ -122,8 +125,9 @@ def _parse_item(item: str, text: str) -> DataSource:
     if not DATASETS[name].needs_path:
         if not rest:
             return DataSource(name)
-        if not rest.isdigit() or int(rest) < 1:
-            raise DataError(f"--data {text!r}: {name} takes no path, only an optional positive sample count ({name}:N)")
+        if not rest.isdigit() or not 1 <= int(rest) <= MAX_SYNTHETIC_SAMPLES:
+            raise DataError(f"--data {text!r}: {name} takes no path, only an optional sample count {name}:N "
+                            f"with 1 <= N <= {MAX_SYNTHETIC_SAMPLES}")
         return DataSource(name, count=int(rest))
     if not sep or not rest:
         raise DataError(f"--data {text!r}: {name} needs a folder, as {name}:PATH")

@@ -7,7 +7,9 @@ Every metric is computed over a boolean ``mask`` (valid, or non-occluded, ground
 * ``bad(t)``: percent of pixels whose error is > ``t`` px (Middlebury/ETH3D bad 1.0 … 4.0).
 * ``rms``: root of the mean squared error, in pixels.
 
-Percentages are in 0..100, as benchmarks report them. A mask with no pixel gives NaN.
+Percentages are in 0..100, as benchmarks report them. A mask with no pixel gives NaN. A
+prediction that is not finite (NaN, ±inf) at a scored pixel is an error of +inf there: it counts
+as wrong for D1 and every bad-N, and makes EPE and RMS infinite, so a broken model never scores well.
 
 Aggregation over several images has two conventions, chosen explicitly by ``reduction``:
 ``"image"`` (the default) computes each metric per image and averages over the images that
@@ -51,10 +53,15 @@ def _tensors(pred: ArrayLike, gt: ArrayLike, mask: ArrayLike) -> tuple[torch.Ten
     return p, g, m
 
 
+def _abs_error(p: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+    """``|p - g|``, with +inf wherever the prediction is not finite."""
+    return torch.where(torch.isfinite(p), (p - g).abs(), torch.full_like(p, math.inf))
+
+
 def _masked(pred: ArrayLike, gt: ArrayLike, mask: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
     """Absolute errors and true disparities at the masked pixels, as flat tensors."""
     p, g, m = _tensors(pred, gt, mask)
-    return (p[m] - g[m]).abs(), g[m].abs()
+    return _abs_error(p[m], g[m]), g[m].abs()
 
 
 def d1_outliers(err: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
@@ -123,7 +130,7 @@ class _Sums:
             raise ValueError(f"expected (H, W), (B, H, W) or (B, 1, H, W) arrays, got shape {tuple(p.shape)}")
         batch = 1 if p.dim() == 2 else p.shape[0]
         p, g, m = (t.reshape(batch, -1) for t in (p, g, m))
-        err = torch.where(m, (p - g).abs(), torch.zeros((), dtype=p.dtype))
+        err = torch.where(m, _abs_error(p, g), torch.zeros((), dtype=p.dtype))
         mf = m.double()
         counts = {
             "abs": err.sum(1),

@@ -1,7 +1,9 @@
 """Atomic file writes: a temporary file in the target folder, then ``os.replace``.
 
 Checkpoints, specs and exports go through here so that an interrupted run never leaves a
-half-written file where a complete one is expected.
+half-written file where a complete one is expected. A write that fails (a full disk, a folder
+that is not writable) removes its temporary file and raises :class:`OutputError` naming the
+folder; a temporary file left by a killed process is removed by :func:`remove_stale_temps`.
 """
 
 from __future__ import annotations
@@ -9,9 +11,11 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO
+
+from ..errors import OutputError
 
 
 def _umask() -> int:
@@ -30,8 +34,11 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO]:
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open supports 'w' and 'wb', not {mode!r}")
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:
+        raise OutputError(f"{target.parent}: cannot write {target.name} ({exc.strerror or exc})") from None
     try:
         # mkstemp creates the file 0600; give it the mode open() would (0666 less the umask), or
         # the existing file's mode when replacing one, so exported specs stay readable to others
@@ -41,9 +48,11 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO]:
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{target.parent}: cannot write {target.name} ({exc.strerror or exc})") from None
         raise
 
 
@@ -58,5 +67,25 @@ def atomic_save(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None]
 
     Used with ``torch.save``: ``atomic_save(p, lambda f: torch.save(obj, f))``.
     """
-    with atomic_open(path, "wb") as handle:
-        write(handle)
+    target = Path(path)
+    try:
+        with atomic_open(target, "wb") as handle:
+            write(handle)
+    except RuntimeError as exc:  # torch.save reports a failed write ("unexpected pos ...") as a RuntimeError
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise OutputError(f"{target.parent}: cannot write {target.name} ({first}); is the disk full?") from None
+
+
+def remove_stale_temps(folder: str | os.PathLike[str], names: Iterable[str]) -> list[Path]:
+    """Remove the temporary files that interrupted atomic writes of ``names`` left in ``folder``.
+
+    Only call it for files that one process owns (a run folder's checkpoints): another process
+    may be writing the same name right now elsewhere. Returns what was removed.
+    """
+    removed = []
+    for name in names:
+        for stale in Path(folder).glob(f".{name}.*.tmp"):
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
+                removed.append(stale)
+    return removed

@@ -1,10 +1,14 @@
-"""Names that become file names: one safe form for every name a user or a spec supplies."""
+"""Names and paths the toolkit writes: safe file names, paths kept inside their output folder,
+and output locations checked for writability before long work starts."""
 
 from __future__ import annotations
 
+import os
 import re
+import tempfile
+from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import OutputError, UsageError
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9+.-]+")
 
@@ -23,3 +27,42 @@ def safe_name(text: str, what: str = "name") -> str:
     if not name:
         raise UsageError(f"{what}: {text!r} has no characters usable in a file name (A-Z a-z 0-9 + . -)")
     return name
+
+
+def inside(folder: str | os.PathLike[str], name: str) -> Path:
+    """``folder / name``, refusing any ``name`` that would land outside ``folder``."""
+    base = Path(folder).resolve()
+    path = (base / name).resolve()
+    if path.parent != base:
+        raise UsageError(f"{name!r}: would be written outside {folder}")
+    return Path(folder) / name
+
+
+def _probe(folder: Path, option: str) -> None:
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise OutputError(f"{option} {folder}: cannot write there ({exc.strerror or exc})") from None
+
+
+def output_folder(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """``path`` as a writable folder, created if missing: checked before long work, not after it."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{option} {folder}: exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{option} {folder}: cannot create the folder ({exc.strerror or exc})") from None
+    _probe(folder, option)
+    return folder
+
+
+def output_file(path: str | os.PathLike[str], option: str = "--out") -> Path:
+    """``path`` as a file that can be written: not a folder, in a folder that exists or can be made."""
+    file = Path(path)
+    if file.is_dir():
+        raise UsageError(f"{option} {file}: is a folder; give a file name")
+    output_folder(file.parent if str(file.parent) else ".", option)
+    return file

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 import pickle
-import zipfile
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,19 +24,41 @@ _WRAPPERS = ("state_dict", "model", "model_state_dict", "net")
 _PREFIXES = ("module.", "_orig_mod.")
 
 
-def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read a checkpoint file onto the CPU; a missing or unreadable file is a CheckpointError."""
+_UNSAFE_GLOBAL = re.compile(r"(?:GLOBAL|global) ([\w.]+)")
+
+
+def read_checkpoint(path: str | os.PathLike[str], trust: bool = False) -> dict[str, Any]:
+    """Read a checkpoint file onto the CPU; a missing, unreadable or unsafe file is a CheckpointError.
+
+    Checkpoints are read with ``torch.load(weights_only=True)``: tensors and plain data (dicts,
+    lists, numbers, strings), which is all that released FADNet++ checkpoints and ours hold. A
+    pickle that names any other Python object could run code while it loads, so it is refused;
+    ``trust=True`` (the commands' ``--trust-checkpoint``) loads it anyway, for files whose source
+    you trust.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
-        # Released checkpoints hold plain Python objects beside the tensors (epoch, optimizer).
-        obj = torch.load(path, map_location="cpu", weights_only=False)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, OSError) as exc:
-        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({str(exc).splitlines()[0]})") from None
+        obj = torch.load(path, map_location="cpu", weights_only=not trust)
+    except pickle.UnpicklingError as exc:
+        culprit = _UNSAFE_GLOBAL.search(str(exc))
+        if culprit and not trust:
+            raise CheckpointError(
+                f"{path}: refused: it holds the Python object {culprit.group(1)}, not only tensors and plain data, "
+                "and loading it could run code; pass --trust-checkpoint only if you trust where the file came from"
+            ) from None
+        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({_first_line(exc)})") from None
+    except Exception as exc:  # a corrupt file raises nearly any exception type from the unpickler or the zip reader
+        raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({type(exc).__name__}: {_first_line(exc)})") from None
     if not isinstance(obj, Mapping):
         raise CheckpointError(f"{path}: expected a dict of tensors or a dict with 'state_dict'")
     return dict(obj)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:200] if text else type(exc).__name__
 
 
 def extract_state_dict(obj: Mapping[str, Any], source: str = "<checkpoint>") -> dict[str, torch.Tensor]:
@@ -61,11 +83,13 @@ def _listing(names: list[str], limit: int = 4) -> str:
     return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
-def load_checkpoint(model: nn.Module, checkpoint: str | os.PathLike[str] | Mapping[str, Any]) -> dict[str, Any]:
+def load_checkpoint(model: nn.Module, checkpoint: str | os.PathLike[str] | Mapping[str, Any],
+                    trust: bool = False) -> dict[str, Any]:
     """Load a released FADNet++ checkpoint, or one of ours, into ``model``.
 
     Returns the whole checkpoint dict (epoch, spec, …) for callers that want more than the
-    weights. Raises :class:`CheckpointError` naming missing, unexpected and mis-shaped tensors.
+    weights. Raises :class:`CheckpointError` naming missing, unexpected and mis-shaped tensors,
+    and for files that are not tensors and plain data (see :func:`read_checkpoint`; ``trust``).
 
     >>> import fadnet_nas
     >>> model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
@@ -74,7 +98,7 @@ def load_checkpoint(model: nn.Module, checkpoint: str | os.PathLike[str] | Mappi
     if isinstance(checkpoint, Mapping):
         source, obj = "<checkpoint>", dict(checkpoint)
     else:
-        source, obj = str(checkpoint), read_checkpoint(checkpoint)
+        source, obj = str(checkpoint), read_checkpoint(checkpoint, trust)
     state = extract_state_dict(obj, source)
     own = model.state_dict()
     missing = [k for k in own if k not in state]

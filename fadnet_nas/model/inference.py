@@ -15,14 +15,14 @@ from .fadnet import FADNet, build_model
 from .padding import run_padded
 
 
-def load_trained(spec: Spec, weights: str, device: torch.device) -> FADNet:
+def load_trained(spec: Spec, weights: str, device: torch.device, trust: bool = False) -> FADNet:
     """``build_model(spec)`` with ``weights`` loaded, in eval mode on ``device``.
 
     A checkpoint that records its spec (ours do) must record this network; released
     checkpoints carry none and are checked by tensor names and shapes only.
     """
     model = build_model(spec)
-    checkpoint = load_checkpoint(model, weights)
+    checkpoint = load_checkpoint(model, weights, trust)
     recorded = checkpoint.get("spec")
     if isinstance(recorded, dict):
         trained = spec_from_dict(recorded, source=f"{weights}: spec")

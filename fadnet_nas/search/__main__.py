@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import re
 from collections.abc import Sequence
 
@@ -19,7 +20,7 @@ from .. import cli
 from ..cost import resolve_device
 from ..data import build_dataset
 from ..errors import EXIT_OK, DataError, UsageError
-from ..files.names import safe_name
+from ..files.names import output_folder, safe_name
 from ..spec import check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
 from .export import export_report, export_study
@@ -79,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-interval", type=int, default=10, help="seconds between a running trial's heartbeats")
     p.add_argument("--grace-period", type=int, default=30,
                    help="a trial without a heartbeat for this long is failed and its parameters retried")
+    p.add_argument("--max-failures", type=int, default=5,
+                   help="stop after this many candidates in a row could not be scored (0: never)")
     p.add_argument("--no-published", action="store_true",
                    help="do not start a new study with the published variants that lie inside the space "
                         "(FADNet-T/S/M/++; never done for --sampler grid, which visits every point anyway)")
@@ -114,11 +117,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                               {"steps_per_round": proxy.steps, "crop": list(proxy.crop), "batch_size": proxy.batch_size,
                                "train_samples": proxy.train_samples, "val_samples": proxy.val_samples,
                                "data": proxy.data}, args.prune_factor)
+    output_folder(args.out)  # before any trial runs: a file in its place or a read-only folder fails now
+    constant = constant_epe(proxy, base.max_disp)
+    if not math.isfinite(constant):
+        raise UsageError(f"--proxy-data {args.proxy_data}: a constant guess scores EPE {constant} on its validation "
+                         "frames: they have no valid ground truth to score candidates on")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     study = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
     if "proxy_constant_epe" not in study.user_attrs:
-        study.set_user_attr("proxy_constant_epe", constant_epe(proxy, base.max_disp))
+        study.set_user_attr("proxy_constant_epe", constant)
     report = cli.Reporter(args.json)
     if args.sampler != "grid" and not args.no_published and not study.get_trials(deepcopy=False):
         queued = enqueue_published(study, space, base)
@@ -134,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     objective = SearchObjective(space, base, args.budget_ms, target, args.height, args.width, proxy, storage,
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
                                 log=report.say)
-    run_search(study, objective, trials, args.timeout, progress=not args.no_progress)
+    run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
     lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
     for line in lines:
         report.say(line)

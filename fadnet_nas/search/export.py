@@ -26,6 +26,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from ..errors import NoFeasibleCandidate
 from ..files import atomic_save, atomic_write_text
+from ..files.names import inside
 from ..spec import Spec, dumps_spec, spec_from_dict
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
@@ -166,7 +167,7 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
     front = pareto_front(study)
     if not front:
         raise NoFeasibleCandidate(f"{fastest_message(study)}; no best.yaml written")
-    result = ExportResult(best=out / "best.yaml", front=front)
+    result = ExportResult(best=inside(out, "best.yaml"), front=front)
     best = min(front, key=lambda t: (t.values[0], t.values[1]))
     _write_spec(study, best, result.best, f"{prefix}-best", "Most accurate feasible spec")
     if tiers:
@@ -177,14 +178,14 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
                 continue
             trial = min(within, key=lambda t: t.values[0])
             name = f"{prefix}-{tier:g}ms"
-            path = out / f"{name}.yaml"
+            path = inside(out, f"{name}.yaml")
             _write_spec(study, trial, path, name, f"Latency tier {tier:g} ms")
             result.variants.append((name, path, trial))
     else:
         chosen = _spread(front, len(DEFAULT_SUFFIXES))
         for suffix, trial in zip(_suffixes(len(chosen)), chosen):
             name = f"{prefix}-{suffix}"
-            path = out / f"{name}.yaml"
+            path = inside(out, f"{name}.yaml")
             _write_spec(study, trial, path, name, f"Pareto variant {name}")
             result.variants.append((name, path, trial))
     if plot:

@@ -29,6 +29,7 @@ also stored as ``gmacs``), ``params_m``, ``status`` and ``worker``. Its values a
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
@@ -41,6 +42,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, Trial, TrialState
 
 from ..cost import FlopBound, LatencyEstimator, Target, latency_estimator, spec_costs
+from ..errors import CandidateFailed, TrainingError
 from ..model import build_model
 from ..spec import SearchSpace, Spec, padded_size
 from .optuna_compat import fail_stale_trials, set_dashboard_constraints
@@ -79,6 +81,13 @@ class SearchObjective:
         self.estimator = self.estimator or latency_estimator(self.target)
         self.bound = self.bound or FlopBound(self.target)
         self._run_size = padded_size(self.height, self.width)
+
+    def _failed(self, trial: Trial, reason: str) -> None:
+        """Record why ``trial`` could not be scored and fail it (the search goes on; see run_search)."""
+        trial.set_user_attr("status", "failed")
+        trial.set_user_attr("fail_reason", reason)
+        self.log(reason)
+        raise CandidateFailed(reason)
 
     def set_constraint(self, trial: Trial, value: float) -> None:
         """Record ``latency - budget`` where both Optuna 5 and optuna-dashboard 0.21 read it."""
@@ -182,7 +191,12 @@ class SearchObjective:
             raise optuna.TrialPruned("over budget")
 
         trial.set_user_attr("status", "training")
-        epe = proxy_epe(spec, self.proxy)
+        try:
+            epe = proxy_epe(spec, self.proxy)
+        except TrainingError as exc:
+            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy proxy could not train it: {exc}")
+        if not math.isfinite(epe):
+            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy proxy's validation EPE is {epe}")
         trial.set_user_attr("epe", epe)
         trial.set_user_attr("status", "trained")
         trial.set_user_attr("trained", True)

@@ -11,6 +11,7 @@ a killed worker loses nothing.
 
 from __future__ import annotations
 
+import logging
 import time
 import warnings
 from dataclasses import asdict, dataclass
@@ -20,9 +21,9 @@ from typing import Any
 import optuna
 from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.study import MaxTrialsCallback
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
-from ..errors import SpecError, UsageError
+from ..errors import CandidateFailed, SearchError, SpecError, UsageError
 from ..spec import SearchSpace, Spec, list_variants, variant
 from .objective import SearchObjective
 from .optuna_compat import fail_stale_trials
@@ -173,9 +174,51 @@ def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
     return len(study.get_trials(deepcopy=False, states=states))
 
 
+class _ConsecutiveFailures:
+    """Stops the study once ``limit`` of this worker's trials in a row have failed."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.count, self.last_reason = limit, 0, ""
+
+    @property
+    def tripped(self) -> bool:
+        return self.limit > 0 and self.count >= self.limit
+
+    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        if trial.state != TrialState.FAIL:
+            self.count = 0
+            return
+        self.count += 1
+        self.last_reason = str(trial.user_attrs.get("fail_reason") or trial.system_attrs.get("fail_reason", "unknown"))
+        if self.tripped:
+            study.stop()
+
+
+class _QuietInterrupt(logging.Filter):
+    """Drops Optuna's "trial failed" record (and its traceback) for a Ctrl-C: the command says it in one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+
 def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None,
-               progress: bool = True) -> None:
-    """Fill ``study`` up to ``n_trials`` finished trials, then drain (see the module docstring)."""
+               progress: bool = True, max_failures: int = 5) -> None:
+    """Fill ``study`` up to ``n_trials`` finished trials, then drain (see the module docstring).
+
+    A candidate that cannot be scored (:class:`~fadnet_nas.errors.CandidateFailed`) is a FAIL trial
+    and the search goes on; ``max_failures`` of them in a row (0: no limit) stop it with a
+    :class:`~fadnet_nas.errors.SearchError` that gives the last reason.
+    """
+    quiet = _QuietInterrupt()
+    logging.getLogger("optuna").addFilter(quiet)
+    try:
+        _fill(study, objective, n_trials, timeout_s, progress, _ConsecutiveFailures(max_failures))
+    finally:
+        logging.getLogger("optuna").removeFilter(quiet)
+
+
+def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None, progress: bool,
+          failures: _ConsecutiveFailures) -> None:
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
 
     def remaining() -> float | None:
@@ -191,9 +234,12 @@ def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, t
             if remaining() == 0.0:
                 return
             study.optimize(objective, n_trials=max(left, waiting), timeout=remaining(),
-                           callbacks=[stop_at] if left > 0 else None,
+                           callbacks=[stop_at, failures] if left > 0 else [failures], catch=(CandidateFailed,),
                            show_progress_bar=progress and first, gc_after_trial=True)
             first = False
+            if failures.tripped:
+                raise SearchError(f"stopped after {failures.count} candidates in a row could not be scored; "
+                                  f"the last: {failures.last_reason}")
             if left <= 0:
                 continue
         # drain: trials of other (possibly dead) workers

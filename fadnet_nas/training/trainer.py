@@ -22,6 +22,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import random
@@ -41,7 +42,7 @@ from ..data import ColorJitter, StereoSample, TrainTransform
 from ..errors import CorruptSampleError, TrainingError
 from ..evaluation import EvaluationResult, evaluate
 from ..evaluation.metrics import epe as epe_metric
-from ..files import atomic_save, atomic_write_text
+from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
 from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
@@ -135,7 +136,11 @@ def _collate(items: list[dict]) -> dict:
 
 
 def _rng_state() -> dict[str, Any]:
-    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    """The global generators' states as tensors and plain data (what ``weights_only`` loading reads)."""
+    name, key, pos, has_gauss, cached = np.random.get_state()
+    numpy_state = {"name": str(name), "key": torch.from_numpy(np.asarray(key, dtype=np.int64)), "pos": int(pos),
+                   "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+    state = {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
@@ -143,7 +148,8 @@ def _rng_state() -> dict[str, Any]:
 
 def _set_rng_state(state: dict[str, Any]) -> None:
     random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    n = state["numpy"]
+    np.random.set_state((n["name"], n["key"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
@@ -197,13 +203,32 @@ class Trainer:
         self.out = Path(config.out_dir) if config.out_dir is not None else None
         #: whether this process writes the run folder (rank 0 of a run that has one)
         self.writes = self.main and self.out is not None
-        #: set (e.g. by a SIGINT handler) to checkpoint and stop after the current step
+        #: set by :meth:`request_stop` (a SIGINT handler): checkpoint and stop after the current step
         self.stop_requested = False
+        #: true from the optimizer update until the position has moved past that step
+        self.updating = False
 
     # checkpoints ---------------------------------------------------------------------------
     @property
-    def checkpoint_path(self) -> Path:
-        return self.out / "last.pth"
+    def checkpoint_path(self) -> Path | None:
+        return self.out / "last.pth" if self.out is not None else None
+
+    def request_stop(self) -> bool:
+        """Ask the run to stop; returns whether the caller should stop it at once (raise KeyboardInterrupt).
+
+        The first request stops the run after the current step. A second one stops it at once,
+        except during an optimizer update: the update and the position move together, so a
+        checkpoint never holds updated weights with the step before them (which a resumed run would
+        apply twice); the run then stops right after that update.
+        """
+        at_once = self.stop_requested and not self.updating
+        self.stop_requested = True
+        return at_once
+
+    def _where(self) -> str:
+        p = self.position
+        last = f"the last good checkpoint is {self.checkpoint_path}" if self.out is not None else "nothing was saved"
+        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {last}"
 
     def save(self) -> None:
         if not self.writes:
@@ -222,10 +247,31 @@ class Trainer:
             "skipped": self.skipped,
         }
         atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
+        self._write_metrics()
 
-    def resume(self) -> None:
-        """Continue from ``last.pth``; the spec and schedule must be those of the run."""
-        state = read_checkpoint(self.checkpoint_path)
+    def _write_metrics(self) -> None:
+        """``metrics.csv`` rewritten from the history the checkpoint holds: a resumed run never repeats a row."""
+        if not self.writes or not self.history:
+            return
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=list(self.history[0]))
+        writer.writeheader()
+        writer.writerows(self.history)
+        atomic_write_text(self.out / "metrics.csv", buffer.getvalue())
+
+    _RESUMABLE = ("state_dict", "optimizer", "scaler", "position", "rng", "spec", "schedule", "history", "summaries")
+
+    def resume(self, trust: bool = False) -> None:
+        """Continue from ``last.pth``; the spec and schedule must be those of the run.
+
+        ``trust`` loads a checkpoint that holds arbitrary Python objects (see
+        :func:`fadnet_nas.model.checkpoint.read_checkpoint`); ours never need it.
+        """
+        state = read_checkpoint(self.checkpoint_path, trust)
+        missing = [key for key in self._RESUMABLE if key not in state]
+        if missing:
+            raise TrainingError(f"{self.checkpoint_path}: is not a resumable checkpoint (no {', '.join(missing)}); "
+                                "a final.pth holds weights only: resume from the last.pth of a run folder")
         spec = spec_from_dict(state["spec"], source=f"{self.checkpoint_path}: spec")
         if spec.content_hash != self.config.spec.content_hash:
             raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
@@ -266,33 +312,46 @@ class Trainer:
         final = [o.float() for o in final]
         loss = fadnet_loss(initial, final, gt, valid, weights, self.config.spec.max_disp)
         if not torch.isfinite(loss):
-            p = self.position
-            raise TrainingError(f"non-finite loss ({loss.item()}) at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; "
-                                f"stopped, the last good checkpoint is {self.checkpoint_path}")
+            raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
         self.scaler.scale(loss).backward()
+        self.updating = True  # until the position moves past this step (see request_stop)
         self.scaler.step(self.optimizer)
         self.scaler.update()
+        if not self.weights_finite():
+            raise TrainingError(f"non-finite weights after the update {self._where()} (is the learning rate too high?)")
         mask = valid & (gt < self.config.spec.max_disp)
         return loss.item(), epe_metric(final[0].detach(), gt, mask)
+
+    def weights_finite(self) -> bool:
+        """Whether every parameter and buffer is finite (one device synchronisation)."""
+        tensors = [t for t in (*self.module.parameters(), *self.module.buffers()) if t.is_floating_point()]
+        return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
 
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        return evaluate(self.module, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
-                        max_samples=self.config.val_samples)
+        result = evaluate(self.module, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
+                          max_samples=self.config.val_samples)
+        if not math.isfinite(result.all.epe):
+            reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
+                      else f"validation EPE is {result.all.epe}")
+            raise TrainingError(f"{reason} {self._where()}")
+        return result
 
     def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
         """Train from the current position to the end of the schedule."""
         cfg = self.config
         if self.writes:
             self.out.mkdir(parents=True, exist_ok=True)
+            remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "summary.json", "schedule.yaml"))
         steps_per_epoch = max(1, len(self.train_data) // (cfg.batch_size * cfg.world_size))
         rounds = cfg.schedule.rounds
         try:
             while self.position.round < len(rounds):
                 self._run_round(rounds, steps_per_epoch, on_epoch_end)
         except KeyboardInterrupt:
-            self.save()
+            if not self.updating:  # never save weights whose step the position does not count yet
+                self.save()
             raise
         return self.summaries
 
@@ -322,6 +381,7 @@ class Trainer:
                     bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
                 p.step += 1
                 p.global_step += 1
+                self.updating = False
                 bar.update(1)
                 if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
                     bar.close()
@@ -359,13 +419,6 @@ class Trainer:
                        f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}, val D1 {row['val_d1_all']:.2f} %")
         if not self.writes:
             return
-        path = self.out / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(row))
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
         if self._tensorboard is not None:
             for key in ("train_loss", "train_epe", "val_epe", "val_d1_all", "lr"):
                 self._tensorboard.add_scalar(key, row[key], p.global_step)
@@ -385,6 +438,8 @@ class Trainer:
 
     def finish(self) -> dict[str, Any]:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
+        if not self.weights_finite():
+            raise TrainingError("non-finite weights at the end of training; final.pth not written")
         checksum = weights_checksum(self.module)
         checksums = [checksum]
         if self.config.world_size > 1:

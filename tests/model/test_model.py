@@ -7,6 +7,7 @@ import torch
 
 import fadnet_nas
 from fadnet_nas import CheckpointError, InputPadder, load_checkpoint, run_padded, save_checkpoint
+from fadnet_nas.errors import OutputError
 
 from ..helpers import reference_file
 
@@ -134,12 +135,12 @@ def test_save_checkpoint_is_atomic_and_self_describing(tiny_spec, tmp_path, monk
         raise OSError("disk full")
 
     monkeypatch.setattr(torch, "save", fail)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match=r"cannot write ckpt\.pth \(disk full\)"):  # one line naming the folder
         save_checkpoint(path, model, epoch=2)
     assert path.read_bytes() == before  # the old checkpoint survives a failed write
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt.pth"]  # no temp file left behind
     monkeypatch.undo()
-    saved = torch.load(path, weights_only=False)
+    saved = torch.load(path, weights_only=True)
     assert saved["epoch"] == 1 and fadnet_nas.spec_from_dict(saved["spec"]) == tiny_spec
 
 
