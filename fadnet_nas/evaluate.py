@@ -11,6 +11,7 @@ pools every scored pixel of the data set.
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 
 from . import cli
@@ -22,7 +23,7 @@ from .model.inference import load_trained
 from .spec import check_size, resolve_spec
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.evaluate", __doc__)
     cli.add_common_arguments(p, spec=True, size=(256, 512), size_help="of the synthetic pairs (multiples of 64)",
                              device="auto", progress=True, json_output=True)

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 
 import optuna
@@ -17,7 +18,7 @@ from .search.export import export_report, export_study
 from .search.study import DEFAULT_STORAGE, make_storage
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.export", __doc__.split("\n\n")[0])
     p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna storage URL")
     p.add_argument("--study-name", required=True, help="the study to export")

@@ -13,6 +13,7 @@ model, see :mod:`fadnet_nas.cost.profiles`).
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 
 import torch
@@ -24,7 +25,7 @@ from .errors import EXIT_OK, UsageError
 from .spec import check_size, dumps_spec, resolve_spec
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.info", __doc__.split("\n\n")[0])
     cli.add_common_arguments(p, spec=True, size=(576, 960), size_help="other sizes than multiples of 64 are padded",
                              device="auto", profiles=True, device_help="where latency is measured or predicted",

@@ -11,6 +11,7 @@ disparities in pixels (``--png16`` adds a KITTI-style 16-bit PNG, disparity x 25
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from .spec import check_size, padded_size, resolve_spec
 MAX_PIXELS = 6e6
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.predict", __doc__)
     cli.add_common_arguments(p, spec=True, size=(None, None),
                              size_help="run the network at this size instead of the images' own (both or neither)",

@@ -16,6 +16,7 @@ Examples::
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,7 +32,7 @@ from .files.names import output_file
 from .spec import check_size, padded_size, resolve_spec
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.profile", __doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1])
     cli.add_common_arguments(p, spec="fadnet-s", size=(576, 960), size_help="padded to multiples of 64",
                              device="auto", device_help="the local torch device to measure",

@@ -10,6 +10,7 @@ Examples::
 
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import sys
@@ -28,7 +29,7 @@ from .spec import check_size, resolve_spec
 from .training import BUILTIN, TrainConfig, Trainer, dump_schedule, load_schedule, summary_table
 
 
-def build_parser():  # noqa: ANN201
+def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.train", __doc__)
     cli.add_common_arguments(p, spec=True, size=(None, None),
                              size_help="the training crop, multiples of 64; default 128x256 on synthetic data, else 384x768",

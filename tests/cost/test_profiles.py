@@ -20,6 +20,7 @@ from fadnet_nas.cost.profiles import (
     load_profile,
 )
 from fadnet_nas.cost.published import published_profile
+from fadnet_nas.errors import ProfileError
 from fadnet_nas.spec.published import PUBLISHED, PUBLISHED_DEVICES
 
 from ..helpers import run_cli
@@ -145,3 +146,20 @@ def test_profile_cli_measures_and_writes_a_loadable_profile(tmp_path):
                    "--width", "128", "--json")
     assert info.returncode == 0, info.stderr
     assert json.loads(info.stdout)["latency"]["profile"] == "tiny-cpu"
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d["accuracy"].update(loo_errors="abc"), "accuracy.loo_errors: expected a list of numbers, got 'abc'"),
+    (lambda d: d["points"][0].update(details="fast"), "points[0].details: expected a mapping, got 'fast'"),
+    (lambda d: d["points"][0].update(height="tall"), "points[0].height: expected an integer, got 'tall'"),
+    (lambda d: d["model"].update(macs_per_s=float("nan")), "model.macs_per_s: expected a finite number"),
+    (lambda d: d["model"].update(bogus=1), "model.bogus: unknown key"),
+])
+def test_profile_fields_of_the_wrong_type_are_one_line(tmp_path, change, message):
+    data = yaml.safe_load((device_profile("agx").path).read_text())
+    change(data)
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ProfileError) as info:
+        load_profile(path)
+    assert str(info.value) == f"{path}: {message}" or str(info.value).startswith(f"{path}: {message}")

@@ -103,3 +103,20 @@ def test_unknown_reduction_is_rejected() -> None:
         stereo_metrics(PRED, GT, ALL, reduction="mean")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         MetricAccumulator("batch")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("broken", [float("nan"), float("inf"), -float("inf")])
+def test_a_non_finite_prediction_is_an_error_of_infinity(broken):
+    gt = torch.full((1, 1, 2, 2), 10.0)
+    pred = gt.clone()
+    pred[..., 0, 0] = broken
+    mask = torch.ones_like(gt, dtype=torch.bool)
+    for reduction in ("image", "pixel"):
+        m = stereo_metrics(pred, gt, mask, reduction)
+        assert math.isinf(m.epe) and math.isinf(m.rms)
+        assert m.d1_all == m.bad_1 == m.bad_4 == 25.0  # the one broken pixel of four is wrong, never right
+    assert math.isinf(epe(pred, gt, mask)) and math.isinf(rms(pred, gt, mask))
+    assert d1_all(pred, gt, mask) == 25.0 and bad(pred, gt, mask, 1.0) == 25.0
+    masked_out = mask.clone()
+    masked_out[..., 0, 0] = False  # where nothing is scored, a broken prediction changes nothing
+    assert stereo_metrics(pred, gt, masked_out).epe == 0.0

@@ -100,6 +100,13 @@ BAD_SPECS = [
     ({"name": "x", "block": "dense"}, "block: expected one of"),
     ({"name": "x", "min_input_width": 500}, "min_input_width: must be a multiple of 64"),
     ({"name": 5}, "name: expected a string"),
+    # values that size memory are bounded: a typo is a one-line error, not an exhausted machine
+    ({"name": "x", "encoder_ratio": 100000}, "encoder_ratio: must be <= 64, got 100000"),
+    ({"name": "x", "decoder_ratio": 65}, "decoder_ratio: must be <= 64, got 65"),
+    ({"name": "x", "input_channels": 100000}, "input_channels: must be <= 64, got 100000"),
+    ({"name": "x", "encoder_channels": [2, 4, 8, 16, 32, 100000]}, "encoder_channels[5]: must be <= 1024"),
+    ({"name": "x", "max_disp": 10**9}, "max_disp: must be <= 1024"),
+    ({"name": "x", "correlation": {"strid": 8}}, "correlation.strid: unknown key (did you mean 'stride'?)"),
     ([1, 2], "expected a mapping of spec keys"),
     ("name: [unclosed\n", "invalid YAML at line"),
 ]

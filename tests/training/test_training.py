@@ -82,7 +82,7 @@ def _tiny_spec_file(tmp_path: Path) -> Path:
     return path
 
 
-TRAIN_ARGS = ["--steps", "6", "--size", "64x128", "--batch-size", "2", "--val-samples", "2", "--no-progress",
+TRAIN_ARGS = ["--steps", "6", "--height", "64", "--width", "128", "--batch-size", "2", "--val-samples", "2", "--no-progress",
               "--data", "synthetic:16", "--device", "cpu"]
 
 

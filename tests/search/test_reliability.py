@@ -1,0 +1,111 @@
+"""The search under hostile input: it never hangs, never scores NaN, never writes outside --out."""
+
+from __future__ import annotations
+
+import math
+
+import optuna
+import pytest
+
+import fadnet_nas.cli
+import fadnet_nas.search.__main__ as search_command
+from fadnet_nas.errors import TrainingError
+from fadnet_nas.export import main as export_main
+from fadnet_nas.search import objective as objective_module
+
+from .test_search import _space
+
+search_main = search_command.main
+
+
+def _args(tmp_path, *extra, budget="1000"):
+    return ["--quick", "--budget-ms", budget, "--device", "agx", "--space", str(_space(tmp_path)),
+            "--storage", f"sqlite:///{tmp_path / 's.db'}", "-o", str(tmp_path / "out"), "--no-progress",
+            "--study-name", "s", "--sampler", "grid", "--trials", "4", *extra]
+
+
+def _one_error_line(err: str) -> str:
+    lines = [line for line in err.strip().splitlines() if line]
+    assert lines and lines[-1].startswith("error: ") and "Traceback" not in err, err
+    return lines[-1]
+
+
+@pytest.mark.parametrize("failure", ["nan", "diverges"])
+def test_a_search_whose_candidates_all_fail_stops_with_the_reason(tmp_path, monkeypatch, capsys, failure):
+    def proxy(spec, config):
+        if failure == "diverges":
+            raise TrainingError("non-finite loss (nan) at round 1, epoch 1, step 1; stopped, nothing was saved")
+        return math.nan
+
+    monkeypatch.setattr(objective_module, "proxy_epe", proxy)
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path, "--max-failures", "2")) == 1
+    line = _one_error_line(capsys.readouterr().err)
+    assert "stopped after 2 candidates in a row could not be scored; the last: trial 1" in line
+    assert ("validation EPE is nan" if failure == "nan" else "could not train it: non-finite loss") in line
+    study = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 's.db'}")
+    assert [t.state for t in study.trials] == [optuna.trial.TrialState.FAIL] * 2
+    assert not (tmp_path / "out" / "best.yaml").exists()
+
+
+def test_a_constant_guess_that_is_not_finite_is_refused_before_a_study_exists(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(search_command, "constant_epe", lambda config, max_disp: math.nan)
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path)) == 2
+    assert "a constant guess scores EPE nan" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "s.db").exists()
+
+
+@pytest.mark.parametrize("budget", ["nan", "inf", "-1", "0"])
+def test_a_budget_that_is_not_a_positive_number_is_refused(tmp_path, capsys, budget):
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path, budget=budget)) == 2
+    assert "--budget-ms: must be a positive number" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "s.db").exists()
+
+
+@pytest.mark.parametrize("storage, message", [
+    ("sqlite:///", "names no database file"),
+    ("sqlite:////proc/fadnet/x.db", "cannot create the folder of /proc/fadnet/x.db"),
+    ("nonsense", "is not a database URL"),
+])
+def test_bad_storage_urls_are_one_line(tmp_path, capsys, storage, message):
+    args = _args(tmp_path)
+    args[args.index("--storage") + 1] = storage
+    assert fadnet_nas.cli.run(search_main, args) == 2
+    assert message in _one_error_line(capsys.readouterr().err)
+
+
+def test_an_out_that_is_a_file_fails_before_any_trial(tmp_path, capsys):
+    (tmp_path / "out").write_text("a file")
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path)) == 2
+    assert "exists and is not a folder" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "s.db").exists()
+
+
+def test_names_never_climb_out_of_the_output_folder(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    assert fadnet_nas.cli.run(search_main, _args(work, "--names", "../../x", budget="46")) == 0
+    for names in ("/abs/evil", "a/b/x", "..", "../.."):
+        code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{work / 's.db'}", "--study-name", "s",
+                                                "-o", str(work / "out"), "--names", names])
+        assert code in (0, 2)
+    written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
+    outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "tiny.yaml")}
+    assert not outside, outside
+    assert (work / "out" / "x-t.yaml").is_file() and (work / "out" / "abs-evil-t.yaml").is_file()
+
+
+def test_exporting_an_unknown_study_creates_nothing(tmp_path, capsys):
+    code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{tmp_path / 'db' / 'none.db'}",
+                                            "--study-name", "s", "-o", str(tmp_path / "out")])
+    assert code == 2 and "no such study database" in _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "db").exists() and not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_during_a_search_is_one_line_without_optunas_traceback(tmp_path, monkeypatch, capfd):
+    def interrupted(spec, config):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(objective_module, "proxy_epe", interrupted)
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path)) == 130
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "interrupted"

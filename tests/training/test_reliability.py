@@ -1,0 +1,212 @@
+"""Training under hostile conditions: two Ctrl-C at the worst moment, a full disk, NaN weights, bad files."""
+
+from __future__ import annotations
+
+import csv
+import errno
+
+import pytest
+import torch
+import yaml
+
+import fadnet_nas
+from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
+from fadnet_nas.errors import OutputError, SpecError, TrainingError
+from fadnet_nas.training import trainer as trainer_module
+from fadnet_nas.training.schedule import load_schedule
+from fadnet_nas.training.trainer import TrainConfig, Trainer
+
+from ..helpers import run_cli
+
+SPEC = fadnet_nas.variant("fadnet-t").replace(name="tiny", encoder_ratio=1, decoder_ratio=1)
+
+
+def _data():
+    return build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(64, 128))
+
+
+def _trainer(out, steps: int = 3, val=None) -> Trainer:
+    config = TrainConfig(spec=SPEC, schedule=load_schedule("synthetic").with_length(steps=steps), out_dir=out,
+                         batch_size=2, crop_size=(64, 128), val_samples=2 if val is not None else None, progress=False,
+                         report=False)
+    return Trainer(config, _data(), val)
+
+
+def _final_weights(trainer: Trainer) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in trainer.module.state_dict().items()}
+
+
+def test_two_ctrl_c_inside_an_update_still_resume_exactly(tmp_path):
+    reference = _trainer(tmp_path / "reference")
+    reference.run()
+    expected = _final_weights(reference)
+
+    trainer = _trainer(tmp_path / "run")
+    step = trainer.optimizer.step
+    answers = []
+
+    def interrupted_step(*args, **kwargs):  # two SIGINTs arrive in the middle of the 5th update
+        result = step(*args, **kwargs)
+        if trainer.position.global_step == 4:
+            answers.extend([trainer.request_stop(), trainer.request_stop()])
+        return result
+
+    trainer.optimizer.step = interrupted_step
+    with pytest.raises(KeyboardInterrupt):
+        trainer.run()
+    assert answers == [False, False]  # neither request broke into the update
+    saved = torch.load(tmp_path / "run" / "last.pth", weights_only=True)
+    assert saved["position"]["global_step"] == 5  # the update and the position moved together
+    assert trainer.request_stop() is True  # outside an update a second request stops at once
+
+    resumed = _trainer(tmp_path / "run")
+    resumed.resume()
+    resumed.run()
+    got = _final_weights(resumed)
+    for name, tensor in expected.items():
+        assert torch.equal(tensor, got[name]), name
+
+
+def test_a_full_disk_is_one_line_and_resume_never_repeats_a_metrics_row(tmp_path, monkeypatch):
+    reference = _trainer(tmp_path / "reference")
+    reference.run()
+    expected_rows = list(csv.DictReader((tmp_path / "reference" / "metrics.csv").open()))
+
+    real_save, calls = trainer_module.atomic_save, []
+
+    def full_disk_on_the_third_save(path, write):
+        calls.append(path)
+        if len(calls) == 3:
+            raise OutputError(f"{path.parent}: cannot write {path.name} (No space left on device)")
+        real_save(path, write)
+
+    monkeypatch.setattr(trainer_module, "atomic_save", full_disk_on_the_third_save)
+    trainer = _trainer(tmp_path / "run")
+    with pytest.raises(OutputError, match="No space left on device"):
+        trainer.run()
+    monkeypatch.undo()
+    resumed = _trainer(tmp_path / "run")
+    resumed.resume()
+    resumed.run()
+    rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    assert [(r["round"], r["epoch"]) for r in rows] == [(r["round"], r["epoch"]) for r in expected_rows]
+
+
+def test_a_failed_write_leaves_no_temp_file_and_a_killed_one_is_cleaned_up(tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    run.mkdir()
+    stale = run / ".last.pth.k1ll3d.tmp"
+    stale.write_bytes(b"half a checkpoint")
+    _trainer(run, steps=1).run()
+    assert not stale.exists()
+    assert not list(run.glob(".*.tmp"))
+
+    def no_space(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr("os.fsync", no_space)
+    with pytest.raises(OutputError, match=rf"^{run}: cannot write metrics.csv \(No space left on device\)$"):
+        fadnet_nas.files.atomic_write_text(run / "metrics.csv", "x")
+    assert not list(run.glob(".*.tmp"))
+
+
+def test_weights_that_turn_non_finite_stop_the_run_before_anything_is_saved(tmp_path):
+    trainer = _trainer(tmp_path / "run")
+    step = trainer.optimizer.step
+
+    def diverging_step(*args, **kwargs):
+        result = step(*args, **kwargs)
+        if trainer.position.round == 1:
+            with torch.no_grad():
+                trainer.module.cunet.pred_flow0.weight.fill_(float("inf"))
+        return result
+
+    trainer.optimizer.step = diverging_step
+    with pytest.raises(TrainingError, match="non-finite weights after the update at round 2, epoch 1, step 1"):
+        trainer.run()
+    saved = torch.load(tmp_path / "run" / "last.pth", weights_only=True)
+    assert saved["position"]["round"] == 1 and not (tmp_path / "run" / "final.pth").exists()
+
+
+class _NoValidPixels(torch.utils.data.Dataset):
+    def __init__(self):
+        self.base = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(64, 128))
+
+    def __len__(self):
+        return len(self.base)
+
+    def __getitem__(self, index):
+        item = dict(self.base[index])
+        item["valid"] = torch.zeros_like(item["valid"])
+        item["nonocc"] = torch.zeros_like(item["nonocc"])
+        return item
+
+
+def test_a_validation_epe_that_is_not_finite_stops_the_run(tmp_path):
+    trainer = _trainer(tmp_path / "run", steps=1, val=_NoValidPixels())
+    with pytest.raises(TrainingError, match="no validation pixel has valid ground truth at round 1"):
+        trainer.run()
+
+
+def test_our_checkpoints_load_without_unpickling_code(tmp_path):
+    trainer = _trainer(tmp_path / "run", steps=1)
+    trainer.run()
+    trainer.finish()
+    for name in ("last.pth", "final.pth"):
+        torch.load(tmp_path / "run" / name, weights_only=True)
+
+
+def test_resuming_from_a_final_checkpoint_says_what_it_is(tmp_path):
+    trainer = _trainer(tmp_path / "run", steps=1)
+    trainer.run()
+    trainer.finish()
+    (tmp_path / "copy").mkdir()
+    (tmp_path / "copy" / "last.pth").write_bytes((tmp_path / "run" / "final.pth").read_bytes())
+    with pytest.raises(TrainingError, match="is not a resumable checkpoint .*a final.pth holds weights only"):
+        _trainer(tmp_path / "copy").resume()
+
+
+@pytest.mark.parametrize("optimizer, rounds, message", [
+    ({}, [{"weights": [1, 0, 0, 0, 0, 0, 0], "steps": 2, "lr": float("inf")}], "rounds[0].lr: expected a finite number"),
+    ({"betas": [2, 3]}, [{"weights": [1, 0, 0, 0, 0, 0, 0], "steps": 2}], "optimizer.betas[0]: must be <= 0.999999"),
+    ({"weight_decay": "heavy"}, [{"weights": [1, 0, 0, 0, 0, 0, 0], "steps": 2}],
+     "optimizer.weight_decay: expected a finite number, got 'heavy'"),
+])
+def test_schedules_that_cannot_train_are_refused(tmp_path, optimizer, rounds, message):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"optimizer": optimizer, "rounds": rounds}))
+    with pytest.raises(SpecError) as info:
+        load_schedule(str(path))
+    assert str(info.value).startswith(f"{path}: ") and message in str(info.value)
+
+
+def _tiny_spec_file(tmp_path, name: str):
+    path = tmp_path / "spec.yaml"
+    fadnet_nas.dump_spec(SPEC.replace(name=name), path)
+    return path
+
+
+def test_a_spec_name_cannot_climb_out_of_runs(tmp_path):
+    spec = _tiny_spec_file(tmp_path, "../../w/run")
+    work = tmp_path / "work"
+    work.mkdir()
+    result = run_cli("fadnet_nas.train", "--spec", str(spec), "--steps", "1", "--height", "64", "--width", "128",
+                     "--batch-size", "1", "--val-samples", "0", "--data", "synthetic:2", "--device", "cpu",
+                     "--no-progress", cwd=work)
+    assert result.returncode == 0, result.stderr
+    assert (work / "runs" / "w-run" / "final.pth").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.yaml", "work"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--out", "FILE"], "--out {tmp}/FILE: exists and is not a folder"),
+    (["--data", "synthetic:99999999999999999999"], "synthetic takes no path, only an optional sample count"),
+    (["--out", "/proc/fadnet-run"], "--out /proc/fadnet-run: cannot create the folder"),
+])
+def test_bad_outputs_and_data_fail_in_one_line_before_training(tmp_path, args, message):
+    (tmp_path / "FILE").write_text("not a folder")
+    args = [a.replace("FILE", str(tmp_path / "FILE")) for a in args]
+    result = run_cli("fadnet_nas.train", "--spec", "fadnet-t", "--device", "cpu", *args, cwd=tmp_path)
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message.format(tmp=tmp_path) in lines[0], result.stderr
