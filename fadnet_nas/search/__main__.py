@@ -124,11 +124,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "frames: they have no valid ground truth to score candidates on")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
-    study = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
+    study, created = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
     if "proxy_constant_epe" not in study.user_attrs:
         study.set_user_attr("proxy_constant_epe", constant)
     report = cli.Reporter(args.json)
-    if args.sampler != "grid" and not args.no_published and not study.get_trials(deepcopy=False):
+    if created and args.sampler != "grid" and not args.no_published:
         queued = enqueue_published(study, space, base)
         if queued:
             report.say(f"queued the published variants inside the space first: {', '.join(queued)}")

@@ -107,10 +107,20 @@ def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samp
 
 
 def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSampler,
-               settings: SearchSettings) -> optuna.Study:
-    """Create the study or resume it; a study run with other settings is refused."""
-    study = optuna.create_study(storage=storage, study_name=name, sampler=sampler,
-                                directions=["minimize", "minimize"], load_if_exists=True)
+               settings: SearchSettings) -> tuple[optuna.Study, bool]:
+    """Create the study or resume it: ``(study, whether this call created it)``.
+
+    Creation is atomic in the storage (study names are unique), so of several workers started
+    together on a new study exactly one is told it created it: that one queues the published
+    variants. A study run with other settings is refused.
+    """
+    try:
+        study = optuna.create_study(storage=storage, study_name=name, sampler=sampler,
+                                    directions=["minimize", "minimize"])
+        created = True
+    except optuna.exceptions.DuplicatedStudyError:
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+        created = False
     stored = study.user_attrs.get("settings")
     wanted = settings.to_attrs()
     if stored is None:
@@ -122,7 +132,7 @@ def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSamp
         diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
         raise UsageError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
                           f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name")
-    return study
+    return study, created
 
 
 def enqueue_published(study: optuna.Study, space: SearchSpace, base: Spec) -> list[str]:

@@ -109,3 +109,27 @@ def test_ctrl_c_during_a_search_is_one_line_without_optunas_traceback(tmp_path, 
     assert fadnet_nas.cli.run(search_main, _args(tmp_path)) == 130
     err = capfd.readouterr().err
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "interrupted"
+
+
+def test_of_workers_opening_a_new_study_together_exactly_one_creates_it(tmp_path):
+    import threading
+
+    from fadnet_nas.search.study import SearchSettings, make_sampler, make_storage, open_study
+    from fadnet_nas.spec import load_space
+
+    space = load_space(_space(tmp_path))
+    settings = SearchSettings(46.0, "profile:agx", "576x960", "tiny", {}, 1.2)
+    for attempt in range(3):
+        storage = make_storage(f"sqlite:///{tmp_path / f'race{attempt}.db'}")
+        barrier, created = threading.Barrier(3), []
+
+        def worker(storage=storage, barrier=barrier, created=created):
+            barrier.wait()
+            created.append(open_study(storage, "s", make_sampler("tpe", 0, space), settings)[1])
+
+        threads = [threading.Thread(target=worker) for _ in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sorted(created) == [False, False, True]  # so the published ladder is queued once
