@@ -42,10 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prefix = safe_name(args.names or default, "--names")
     output_folder(args.out)
     report = cli.Reporter(args.json)
-    lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
-    for line in lines:
-        report.say(line)
-    report.result(data)
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers)))
     return EXIT_OK
 
 

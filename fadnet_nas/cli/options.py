@@ -137,6 +137,12 @@ class Reporter:
     def say(self, text: str = "") -> None:
         print(text, file=sys.stderr if self.json_mode else sys.stdout, flush=True)
 
+    def report(self, lines: list[str], data: Any) -> None:
+        """Say ``lines``, then give ``data`` as the JSON result."""
+        for line in lines:
+            self.say(line)
+        self.result(data)
+
     def result(self, data: Any) -> None:
         """Print ``data`` as JSON (only with ``--json``)."""
         if self.json_mode:

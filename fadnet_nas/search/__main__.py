@@ -143,10 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
                                 log=report.say)
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
-    lines, data = export_report(study, export_study(study, args.out, prefix, args.tiers))
-    for line in lines:
-        report.say(line)
-    report.result(data)
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers)))
     return EXIT_OK
 
 
