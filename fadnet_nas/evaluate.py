@@ -47,11 +47,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.max_samples is not None and args.max_samples < 1:
         raise UsageError(f"--max-samples: must be at least 1, got {args.max_samples}")
+    size_option = "--height/--width"
     if getattr(args, "synthetic_size", None):
-        args.height, args.width = cli.parse_size(args.synthetic_size, "--synthetic-size")
+        size_option = "--synthetic-size"
+        args.height, args.width = cli.parse_size(args.synthetic_size, size_option)
     spec = resolve_spec(args.spec)
     device = resolve_device(args.device, profiles=False).torch_device
-    h, w = check_size(args.height, args.width, exact=True)
+    h, w = check_size(args.height, args.width, size_option, exact=True)
     sources = parse_data_spec(args.data)
     model = load_trained(spec, args.weights, device, trust=args.trust_checkpoint)
     results = []

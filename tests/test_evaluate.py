@@ -42,3 +42,13 @@ def test_non_finite_predictions_score_as_wrong_everywhere(nan_weights):
 def test_max_samples_must_be_positive(nan_weights, count):
     result = run_cli("fadnet_nas.evaluate", *nan_weights, "--max-samples", count)
     assert result.returncode == 2 and result.stderr == f"error: --max-samples: must be at least 1, got {count}\n"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--synthetic-size", "10x10"], "error: --synthetic-size: height and width must be multiples of 64, got 10x10"),
+    (["--synthetic-size", "big"], "error: --synthetic-size: expected HEIGHTxWIDTH such as 384x768, got 'big'"),
+    (["--height", "100", "--width", "128"], "error: --height/--width: height and width must be multiples of 64"),
+])
+def test_size_errors_name_the_option_that_was_given(nan_weights, args, message):
+    result = run_cli("fadnet_nas.evaluate", *nan_weights, *args)
+    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1].startswith(message), result.stderr
