@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -24,8 +25,12 @@ def _run(*args: str | Path, cwd: Path, timeout: float = 600) -> subprocess.Compl
 def installed(tmp_path_factory) -> tuple[Path, Path, Path]:
     """(wheel, the fresh environment's python, a folder outside the checkout)."""
     tmp = tmp_path_factory.mktemp("wheel")
+    # build from a copy of the sources: an in-tree build/ folder could carry files deleted since
+    source = tmp / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "studies",
+                                                                "runs", "__pycache__", ".pytest_cache"))
     build = _run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", tmp / "dist",
-                 ROOT, cwd=tmp)
+                 source, cwd=tmp)
     assert build.returncode == 0, build.stderr
     wheel = next((tmp / "dist").glob("fadnet_nas-*.whl"))
     venv = tmp / "venv"

@@ -5,7 +5,7 @@ elsewhere. Displacements as large as the feature width or larger (narrow inputs)
 zero-displacement map: that is what the released FADNet++ code computes, and released weights
 are only reproduced with it. It is an operator of its own (``torch.ops.fadnet_nas.correlation``) rather than a
 Python loop so that FLOP counters see one node and can count it: fvcore through a handle on the
-traced op, ``FlopCounterMode`` through a registered formula (see :mod:`fadnet_nas.flops`).
+traced op, ``FlopCounterMode`` through a registered formula (see :mod:`fadnet_nas.cost.macs`).
 """
 
 from __future__ import annotations
