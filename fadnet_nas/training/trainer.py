@@ -231,8 +231,16 @@ class Trainer:
         return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {last}"
 
     def save(self) -> None:
+        """Write ``last.pth`` (and ``metrics.csv``); weights that are not finite are never saved.
+
+        Weights that turn non-finite in an update make the next step's loss non-finite, which
+        stops the run; this check covers the update just before a save, at no cost per step.
+        """
         if not self.writes:
             return
+        if not self.weights_finite():
+            raise TrainingError(f"non-finite weights after {self.position.global_step} steps (is the learning rate "
+                                f"too high?); not saved, the last good checkpoint is {self.checkpoint_path}")
         payload = {
             "format": "fadnet_nas.train/1",
             "state_dict": self.module.state_dict(),
@@ -317,8 +325,6 @@ class Trainer:
         self.updating = True  # until the position moves past this step (see request_stop)
         self.scaler.step(self.optimizer)
         self.scaler.update()
-        if not self.weights_finite():
-            raise TrainingError(f"non-finite weights after the update {self._where()} (is the learning rate too high?)")
         mask = valid & (gt < self.config.spec.max_disp)
         return loss.item(), epe_metric(final[0].detach(), gt, mask)
 

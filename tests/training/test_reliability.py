@@ -110,22 +110,27 @@ def test_a_failed_write_leaves_no_temp_file_and_a_killed_one_is_cleaned_up(tmp_p
     assert not list(run.glob(".*.tmp"))
 
 
-def test_weights_that_turn_non_finite_stop_the_run_before_anything_is_saved(tmp_path):
+@pytest.mark.parametrize("when, message", [
+    (4, "non-finite loss .* at round 2, epoch 1, step 2"),  # mid-round: the next step's loss
+    (6, "non-finite weights after 6 steps .*not saved, the last good checkpoint is"),  # the update before a save
+])
+def test_weights_that_turn_non_finite_stop_the_run_before_anything_is_saved(tmp_path, when, message):
     trainer = _trainer(tmp_path / "run")
     step = trainer.optimizer.step
 
     def diverging_step(*args, **kwargs):
         result = step(*args, **kwargs)
-        if trainer.position.round == 1:
+        if trainer.position.global_step + 1 == when:
             with torch.no_grad():
                 trainer.module.cunet.pred_flow0.weight.fill_(float("inf"))
         return result
 
     trainer.optimizer.step = diverging_step
-    with pytest.raises(TrainingError, match="non-finite weights after the update at round 2, epoch 1, step 1"):
+    with pytest.raises(TrainingError, match=message):
         trainer.run()
     saved = torch.load(tmp_path / "run" / "last.pth", weights_only=True)
     assert saved["position"]["round"] == 1 and not (tmp_path / "run" / "final.pth").exists()
+    assert all(torch.isfinite(v).all() for v in saved["state_dict"].values() if v.is_floating_point())
 
 
 class _NoValidPixels(torch.utils.data.Dataset):
