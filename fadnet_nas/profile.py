@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
                              out="the profile YAML to write (with --fit-published: the folder to write the built-in "
                                  "profiles to; default the package's own)",
                              progress=True, json_output=True)
+    cli.add_deprecated_alias(p, "--output", "-o/--out", "out")
     cli.add_deprecated_alias(p, "--output-dir", "-o/--out", "out")
     p.add_argument("--name", help="profile name (what info --device prints)")
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION, help="E:D ratio pairs to fit on")

@@ -13,8 +13,9 @@ One vocabulary for all commands:
 ``--json``         the figures as one JSON object (or list) on stdout; everything else to stderr
 =================  ======================================================================
 
-Old spellings (``--size HxW``, ``--synthetic-size``, ``--output``, ``--output-dir``, ``--quiet``)
-still work and print a deprecation warning on stderr.
+Old spellings still work and print a deprecation warning on stderr: ``--size HxW`` and ``--quiet``
+wherever size and progress are options, and the commands' own (``evaluate --synthetic-size``,
+``profile --output``/``--output-dir``), which they declare with :func:`add_deprecated_alias`.
 """
 
 from __future__ import annotations
@@ -94,7 +95,6 @@ def add_common_arguments(p: argparse.ArgumentParser, *, spec: bool | str = False
         p.add_argument("--device", default=device, help=f"{device_help or 'where to run'}: {kinds}")
     if out is not None:
         p.add_argument("-o", "--out", required=out_required, default=out_default, metavar="PATH", help=out)
-        add_deprecated_alias(p, "--output", "-o/--out", "out")
     if progress:
         p.add_argument("--no-progress", action="store_true", help="no progress bars")
         p.add_argument("--quiet", dest="no_progress", nargs=0, action=_deprecated("--no-progress", lambda _: {

@@ -35,9 +35,10 @@ class BundledFiles:
 
     def path(self, name: str) -> Path:
         """The file of ``name``; an unknown name raises ``error`` with the known names."""
+        path = self.folder() / f"{name}.yaml"
+        if "/" not in name and path.is_file() and (self.select is None or self.select(path)):
+            return path
         names = self.names()
-        if name not in names:
-            close = difflib.get_close_matches(name, names, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise self.error(f"unknown {self.kind} {name!r}{hint}; known: {', '.join(names) or 'none'}")
-        return self.folder() / f"{name}.yaml"
+        close = difflib.get_close_matches(name, names, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise self.error(f"unknown {self.kind} {name!r}{hint}; known: {', '.join(names) or 'none'}")
