@@ -75,7 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError("--epochs/--steps: must be at least 1")
         schedule = schedule.with_length(epochs=args.epochs, steps=args.steps)
     default_h, default_w = (128, 256) if synthetic_only else (384, 768)
-    size = check_size(args.height or default_h, args.width or default_w, exact=True)
+    size = check_size(default_h if args.height is None else args.height, default_w if args.width is None else args.width,
+                      exact=True)
     if args.batch_size < 1:
         raise UsageError("--batch-size: must be at least 1")
 

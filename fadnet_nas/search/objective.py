@@ -35,6 +35,7 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 import optuna
 import torch
@@ -82,7 +83,7 @@ class SearchObjective:
         self.bound = self.bound or FlopBound(self.target)
         self._run_size = padded_size(self.height, self.width)
 
-    def _failed(self, trial: Trial, reason: str) -> None:
+    def _failed(self, trial: Trial, reason: str) -> NoReturn:
         """Record why ``trial`` could not be scored and fail it (the search goes on; see run_search)."""
         trial.set_user_attr("status", "failed")
         trial.set_user_attr("fail_reason", reason)
