@@ -38,7 +38,7 @@ from .study import (
     run_search,
 )
 
-DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 9 min on 2 CPU cores at --device agx (README)
+DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 12 min on 2 CPU cores at --device agx (README)
 QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))
 
 
