@@ -9,11 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-from torch import nn
-
-from ..data import EvalTransform, SyntheticConfig, build_dataset
-from ..evaluation import evaluate
+from ..data import EvalTransform, SyntheticConfig, build_dataset, dataset_entry
+from ..evaluation import constant_guess, evaluate
 from ..spec import Spec
 from ..training import TrainConfig, Trainer, load_schedule
 
@@ -36,20 +33,12 @@ class ProxyConfig:
 def _datasets(config: ProxyConfig):  # noqa: ANN202 - (train, val) torch data sets
     h, w = config.crop
     synthetic = SyntheticConfig(h, w)
-    name = config.data if ":" in config.data or config.data != "synthetic" else f"synthetic:{config.train_samples}"
+    generated = ":" not in config.data and dataset_entry(config.data).synthetic
+    name = f"{config.data}:{config.train_samples}" if generated else config.data
     train = build_dataset(name, "train", synthetic=synthetic, seed=config.seed)
-    val_name = name if config.data != "synthetic" else f"synthetic:{config.val_samples}"
+    val_name = f"{config.data}:{config.val_samples}" if generated else name
     val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=config.seed)
     return train, val
-
-
-class _ConstantDisparity(nn.Module):
-    def __init__(self, value: float) -> None:
-        super().__init__()
-        self.value = value
-
-    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        return torch.full((left.shape[0], 1, *left.shape[2:]), self.value)
 
 
 def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
@@ -60,15 +49,7 @@ def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
     beside the front.
     """
     _, val = _datasets(config)
-    count = min(config.val_samples, len(val))
-    values = []
-    for i in range(count):
-        item = val[i]
-        gt, valid = torch.as_tensor(item["disparity"]), torch.as_tensor(item["valid"]).bool()
-        values.append(gt[valid & (gt < max_disp)])
-    median = float(torch.cat(values).median()) if values else 0.0
-    result = evaluate(_ConstantDisparity(median), val, config.data.split(":")[0], "cpu", max_disp, max_samples=count)
-    return float(result.all.epe)
+    return constant_guess(val, config.data.split(":")[0], max_disp, config.val_samples).epe
 
 
 def proxy_epe(spec: Spec, config: ProxyConfig) -> float:

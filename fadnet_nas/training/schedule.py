@@ -45,6 +45,7 @@ class Round:
     lr: float = 1e-4
     lr_decay: float = 0.5
     lr_decay_every: int = 10
+    warmup: int = 0  # steps of linear learning-rate warm-up at the start of the round
 
     def length(self, steps_per_epoch: int) -> tuple[int, int]:
         """(epochs, steps per epoch) of this round; a step-based round is one epoch long."""
@@ -55,7 +56,10 @@ class Round:
     def lr_at(self, epoch: int, step: int) -> float:
         """Learning rate at ``epoch`` (0-based, within the round), or at ``step`` for step rounds."""
         position = step if self.steps is not None else epoch
-        return self.lr * self.lr_decay ** (position // max(self.lr_decay_every, 1))
+        rate = self.lr * self.lr_decay ** (position // max(self.lr_decay_every, 1))
+        if self.warmup and epoch == 0 and step < self.warmup:
+            rate *= (step + 1) / (self.warmup + 1)
+        return rate
 
 
 @dataclass(frozen=True)
@@ -146,8 +150,9 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
             raise fields.fail(f"rounds[{i}]", "give exactly one of epochs or steps")
         length = {k: where.integer(k, raw[k]) for k in ("epochs", "steps") if k in raw}
         rate = {k: where.number(k, raw[k], positive=True) for k in ("lr", "lr_decay") if k in raw}
-        if "lr_decay_every" in raw:
-            rate["lr_decay_every"] = where.integer("lr_decay_every", raw["lr_decay_every"])
+        for key in ("lr_decay_every", "warmup"):
+            if key in raw:
+                rate[key] = where.integer(key, raw[key], minimum=0) if key == "warmup" else where.integer(key, raw[key])
         rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
     return Schedule(tuple(rounds), betas=(float(betas[0]), float(betas[1])), amsgrad=amsgrad,
                     weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)))

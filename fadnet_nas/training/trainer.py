@@ -40,12 +40,13 @@ from tqdm import tqdm
 
 from ..data import ColorJitter, StereoSample, TrainTransform
 from ..errors import CorruptSampleError, TrainingError
-from ..evaluation import EvaluationResult, evaluate
+from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..evaluation.metrics import epe as epe_metric
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
 from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
+from .curve import plot_learning_curve
 from .losses import fadnet_loss
 from .schedule import Schedule, schedule_from_dict
 
@@ -70,6 +71,13 @@ class TrainConfig:
     progress: bool = True
     data_name: str = "synthetic"
     report: bool = True  # print one line per epoch
+    #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs and the train EPE
+    #: since the last point); None: about 40 points over a run that writes a folder, none in memory; 0: none
+    curve_every: int | None = None
+    curve_samples: int = 16
+    #: "median": the disparity heads start at the median training disparity; a number: at that value
+    init_disparity: str | float | None = None
+    jitter: bool = True  # colour jitter of the training crops
 
 
 @dataclass
@@ -184,6 +192,13 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
             self.model = build_model(config.spec).to(self.device)
+            if config.init_disparity is not None:
+                value = config.init_disparity
+                if value == "median":
+                    samples = [train_data[i] for i in range(min(64, len(train_data)))]
+                    pixels = np.concatenate([s.disparity[s.valid & (s.disparity < config.spec.max_disp)] for s in samples])
+                    value = float(np.median(pixels))
+                self.model.start_at_disparity(float(value))
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
         self.module.inference_memory_format = torch.contiguous_format
@@ -197,6 +212,11 @@ class Trainer:
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp)
         self.position = Position()
         self.history: list[dict[str, Any]] = []
+        #: learning-curve points: global_step, round, train_epe (mean since the last point), val_epe
+        self.curve: list[dict[str, Any]] = []
+        self._curve_epes: list[float] = []
+        self._constant: ConstantGuess | None = None
+        self._curve_data: list[Any] | None = None
         self.summaries: list[RoundSummary] = []
         self.skipped: list[str] = []
         self.main = config.rank == 0
@@ -251,6 +271,8 @@ class Trainer:
             "spec": self.config.spec.to_dict(),
             "schedule": self.config.schedule.to_dict(),
             "history": self.history,
+            "curve": self.curve,
+            "curve_window": self._curve_epes,
             "summaries": [dataclasses.asdict(s) for s in self.summaries],
             "skipped": self.skipped,
         }
@@ -258,14 +280,21 @@ class Trainer:
         self._write_metrics()
 
     def _write_metrics(self) -> None:
-        """``metrics.csv`` rewritten from the history the checkpoint holds: a resumed run never repeats a row."""
-        if not self.writes or not self.history:
+        """``metrics.csv`` and ``curve.csv`` rewritten from what the checkpoint holds (a resumed run never
+        repeats a row), and ``learning_curve.png`` drawn from them."""
+        if not self.writes:
             return
-        buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=list(self.history[0]))
-        writer.writeheader()
-        writer.writerows(self.history)
-        atomic_write_text(self.out / "metrics.csv", buffer.getvalue())
+        for name, rows in (("metrics.csv", self.history), ("curve.csv", self.curve)):
+            if rows:
+                buffer = io.StringIO()
+                writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+                atomic_write_text(self.out / name, buffer.getvalue())
+        if self.curve or self.history:
+            plot_learning_curve(self.out / "learning_curve.png", self.curve, self.history, self.constant,
+                                title=f"{self.config.spec.name} on {self.config.data_name}",
+                                rounds=len(self.config.schedule.rounds))
 
     _RESUMABLE = ("state_dict", "optimizer", "scaler", "position", "rng", "spec", "schedule", "history", "summaries")
 
@@ -291,6 +320,8 @@ class Trainer:
         self.scaler.load_state_dict(state["scaler"])
         self.position = Position(**state["position"])
         self.history = list(state["history"])
+        self.curve = list(state.get("curve", []))
+        self._curve_epes = list(state.get("curve_window", []))
         self.summaries = [RoundSummary(**s) for s in state["summaries"]]
         self.skipped = list(state.get("skipped", []))
         _set_rng_state(state["rng"])
@@ -304,8 +335,10 @@ class Trainer:
         for step in range(first_step, steps):
             for slot in range(cfg.rank * cfg.batch_size, (cfg.rank + 1) * cfg.batch_size):
                 items.append((int(indices[step, slot]), _mix(cfg.seed, round_index, epoch, step, slot)))
-        transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter))
-        return DataLoader(_PositionedSamples(self.train_data, transform, items), batch_size=cfg.batch_size,
+        transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter) if cfg.jitter else None)
+        # a curriculum (synthetic presets with stages) gives each round its own samples
+        base = self.train_data.for_round(round_index) if hasattr(self.train_data, "for_round") else self.train_data
+        return DataLoader(_PositionedSamples(base, transform, items), batch_size=cfg.batch_size,
                           num_workers=cfg.workers, collate_fn=_collate, pin_memory=self.device.type == "cuda")
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
@@ -333,6 +366,40 @@ class Trainer:
         tensors = [t for t in (*self.module.parameters(), *self.module.buffers()) if t.is_floating_point()]
         return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
 
+    @property
+    def constant(self) -> ConstantGuess | None:
+        """The best constant guess on the validation pairs scored after every epoch (computed once)."""
+        if self._constant is None and self.val_data is not None and self.main:
+            self._constant = constant_guess(self.val_data, self.config.data_name, self.config.spec.max_disp,
+                                            self.config.val_samples)
+        return self._constant
+
+    def curve_interval(self, steps_per_epoch: int) -> int:
+        """Steps between learning-curve points (0: no curve)."""
+        cfg = self.config
+        if cfg.curve_every is not None:
+            return max(0, cfg.curve_every)
+        if not self.writes or self.val_data is None:
+            return 0
+        total = sum(math.prod(r.length(steps_per_epoch)) for r in cfg.schedule.rounds)
+        return max(1, total // 40)
+
+    def _curve_point(self) -> None:
+        """Validation EPE on the first ``curve_samples`` validation pairs (held in memory), and train EPE."""
+        cfg = self.config
+        if self._curve_data is None:
+            count = min(cfg.curve_samples, len(self.val_data)) if self.val_data is not None else 0
+            self._curve_data = [self.val_data[i] for i in range(count)]
+        val_epe = float("nan")
+        if self._curve_data:
+            val_epe = evaluate(self.module, self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
+        self.curve.append({
+            "global_step": self.position.global_step, "round": self.position.round + 1,
+            "train_epe": float(np.mean(self._curve_epes)) if self._curve_epes else float("nan"),
+            "val_epe": val_epe, "time": time.time(),
+        })
+        self._curve_epes = []
+
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
@@ -349,7 +416,8 @@ class Trainer:
         cfg = self.config
         if self.writes:
             self.out.mkdir(parents=True, exist_ok=True)
-            remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "summary.json", "schedule.yaml"))
+            remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "curve.csv", "learning_curve.png",
+                                          "summary.json", "schedule.yaml"))
         steps_per_epoch = max(1, len(self.train_data) // (cfg.batch_size * cfg.world_size))
         rounds = cfg.schedule.rounds
         try:
@@ -369,6 +437,7 @@ class Trainer:
         losses: list[float] = []
         epes: list[float] = []
         val: EvaluationResult | None = None
+        every = self.curve_interval(steps_per_epoch)
         for _ in range(p.epoch, epochs):
             self.module.train()
             bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
@@ -384,11 +453,14 @@ class Trainer:
                     loss, epe_value = self._train_step(batch, spec_round.weights)
                     losses.append(loss)
                     epes.append(epe_value)
+                    self._curve_epes.append(epe_value)
                     bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
                 p.step += 1
                 p.global_step += 1
                 self.updating = False
                 bar.update(1)
+                if every and self.main and p.global_step % every == 0:
+                    self._curve_point()
                 if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
                     bar.close()
                     raise KeyboardInterrupt
@@ -415,14 +487,18 @@ class Trainer:
             "train_loss": float(np.mean(losses[-50:])) if losses else float("nan"),
             "train_epe": float(np.mean(epes[-50:])) if epes else float("nan"),
             "val_epe": val.all.epe if val else float("nan"), "val_d1_all": val.all.d1_all if val else float("nan"),
-            "val_bad_3": val.all.bad_3 if val else float("nan"), "lr": lr, "time": time.time(),
+            "val_bad_3": val.all.bad_3 if val else float("nan"),
+            "constant_epe": self.constant.epe if val and self.constant else float("nan"), "lr": lr, "time": time.time(),
         }
         self.history.append(row)
         if not self.main:
             return
         if self.config.report:
+            versus = ""
+            if val and self.constant:
+                versus = f" ({row['val_epe'] / self.constant.epe:.2f}x the constant guess {self.constant.epe:.3f})"
             tqdm.write(f"round {row['round']} epoch {row['epoch']}: loss {row['train_loss']:.3f}, train EPE "
-                       f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}, val D1 {row['val_d1_all']:.2f} %")
+                       f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}{versus}, val D1 {row['val_d1_all']:.2f} %")
         if not self.writes:
             return
         if self._tensorboard is not None:

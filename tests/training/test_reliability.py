@@ -215,3 +215,39 @@ def test_bad_outputs_and_data_fail_in_one_line_before_training(tmp_path, args, m
     assert result.returncode != 0 and "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message.format(tmp=tmp_path) in lines[0], result.stderr
+
+
+def test_a_resumed_run_draws_the_same_learning_curve(tmp_path):
+    val = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(64, 128))
+
+    def trainer(out):
+        t = _trainer(out, val=val)
+        t.config.curve_every, t.config.curve_samples = 2, 2
+        return t
+
+    reference = trainer(tmp_path / "reference")
+    reference.run()
+    interrupted = trainer(tmp_path / "run")
+    step = interrupted.optimizer.step
+
+    def stop_after_the_7th_update(*args, **kwargs):
+        result = step(*args, **kwargs)
+        if interrupted.position.global_step == 6:
+            interrupted.request_stop()
+        return result
+
+    interrupted.optimizer.step = stop_after_the_7th_update
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.run()
+    resumed = trainer(tmp_path / "run")
+    resumed.resume()
+    resumed.run()
+
+    def points(t):
+        return [(p["global_step"], p["round"], p["train_epe"], p["val_epe"]) for p in t.curve]
+
+    assert [p[0] for p in points(reference)] == [2, 4, 6, 8, 10, 12]
+    assert points(resumed) == points(reference)
+    rows = list(csv.DictReader((tmp_path / "run" / "curve.csv").open()))
+    assert [int(r["global_step"]) for r in rows] == [2, 4, 6, 8, 10, 12]
+    assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 0

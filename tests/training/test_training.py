@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -10,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import pytest
 import torch
 import yaml
@@ -101,7 +103,12 @@ def test_train_evaluate_predict_on_the_written_checkpoint(tmp_path):
     result = run_cli("fadnet_nas.train", "--spec", str(spec), "--out", str(tmp_path / "run"), *TRAIN_ARGS)
     assert result.returncode == 0, result.stderr
     run = tmp_path / "run"
-    assert {"last.pth", "final.pth", "metrics.csv", "summary.json", "schedule.yaml"} <= {p.name for p in run.iterdir()}
+    assert {"last.pth", "final.pth", "metrics.csv", "curve.csv", "learning_curve.png", "summary.json",
+            "schedule.yaml"} <= {p.name for p in run.iterdir()}
+    assert "the constant guess" in result.stdout  # every epoch line says whether the model beats it
+    curve = list(csv.DictReader((run / "curve.csv").open()))
+    assert [int(r["global_step"]) for r in curve] == list(range(1, 25))  # 24 steps: a point every step
+    assert cv2.imread(str(run / "learning_curve.png")).shape[1] > 400
     summary = json.loads((run / "summary.json").read_text())
     assert [r["round"] for r in summary["rounds"]] == [1, 2, 3, 4] and summary["global_steps"] == 24
     assert "round  steps train loss" in result.stdout
