@@ -22,7 +22,7 @@ import torch.distributed as dist
 
 from . import cli
 from .cost import resolve_device
-from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, parse_data_spec
+from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from .files.names import output_folder, safe_name
 from .spec import check_size, resolve_spec
@@ -68,7 +68,7 @@ def _device(value: str, local_rank: int) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     spec = resolve_spec(args.spec)
-    synthetic_only = all(s.name == "synthetic" for s in parse_data_spec(args.data))
+    synthetic_only = all(dataset_entry(s.name).preset is not None for s in parse_data_spec(args.data))
     schedule = load_schedule(args.schedule or ("synthetic" if synthetic_only else "sceneflow"))
     if args.epochs is not None or args.steps is not None:
         if (args.epochs or args.steps or 0) < 1:

@@ -16,9 +16,9 @@ from .. import cli
 from ..errors import EXIT_OK, DataError
 from ..files.names import output_folder
 from .preview import write_preview
-from .registry import DATA_HELP, build_dataset
+from .registry import DATA_HELP, build_dataset, dataset_entry, parse_data_spec
 from .sample import SPLITS
-from .synthetic import SyntheticConfig
+from .synthetic import SyntheticConfig, SyntheticStereo, synthetic_stages
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-disp", type=float, default=None, help="largest synthetic disparity in pixels; default min(width/4, 64)")
     p.add_argument("--seed", type=int, default=0, help="synthetic seed: the same seed gives the same samples")
     p.add_argument("--clean", action="store_true", help="synthetic views without the per-camera gain/bias/gamma/noise")
+    p.add_argument("--round", type=int, default=None, metavar="N",
+                   help="synthetic: the scenes of training round N (1-4) of the preset's curriculum; default: the last, "
+                        "the one validated on")
     return top
 
 
@@ -44,11 +47,20 @@ def _preview(args: argparse.Namespace) -> int:
         raise DataError(f"--count must be at least 1, got {args.count}")
     if args.seed < 0:
         raise DataError(f"--seed must be non-negative, got {args.seed}")
+    if args.round is not None and args.round < 1:
+        raise DataError(f"--round must be at least 1, got {args.round}")
+    sources = parse_data_spec(args.data)
+    preset = dataset_entry(sources[0].name).preset if len(sources) == 1 else None
+    overrides = {k: v for k, v in (("max_disp", args.max_disp), ("photometric", 0.0 if args.clean else None)) if v is not None}
     try:
-        config = SyntheticConfig(args.height, args.width, args.max_disp, photometric=not args.clean)
+        if preset is not None:  # the preset's scenes, with the options above applied to every stage
+            stages = synthetic_stages(preset, args.height, args.width, **overrides)
+            dataset = SyntheticStereo(sources[0].count, args.split, args.seed, stages=stages)
+            dataset = dataset.for_round(args.round - 1) if args.round is not None else dataset
+        else:
+            dataset = build_dataset(sources, args.split, synthetic=SyntheticConfig(args.height, args.width), seed=args.seed)
     except ValueError as exc:
         raise DataError(f"--height/--width/--max-disp: {exc}") from None
-    dataset = build_dataset(args.data, args.split, synthetic=config, seed=args.seed)
     out = output_folder(Path(args.out))
     report = cli.Reporter(args.json)
     written = []

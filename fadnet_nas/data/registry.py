@@ -26,7 +26,7 @@ from .kitti import Kitti2012Dataset, Kitti2015Dataset
 from .middlebury import Middlebury2014Dataset, MiddleburyDataset
 from .sample import Split, check_split
 from .sceneflow import SceneFlowDataset
-from .synthetic import SyntheticConfig, SyntheticStereo
+from .synthetic import SyntheticConfig, SyntheticStereo, synthetic_stages
 
 DATA_HELP = (
     "data set(s) as NAME:PATH[,NAME:PATH...], several = one concatenated mix; names: "
@@ -61,6 +61,7 @@ class DatasetEntry:
     headline: tuple[str, str] = ("epe", "all")
     cap_max_disp: bool = False
     eval_split: Split = "val"
+    preset: str | None = None  # generated on the fly from this synthetic preset: no path, an optional count
 
 
 def _from_folder(cls: type, **options: Any) -> Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]:
@@ -70,8 +71,13 @@ def _from_folder(cls: type, **options: Any) -> Callable[[DataSource, Split, Tran
     return build
 
 
-def _synthetic(source: DataSource, split: Split, transform: Transform | None, config: SyntheticConfig, seed: int) -> Dataset:
-    return SyntheticStereo(source.count, split, seed=seed, config=config, transform=transform)
+def _synthetic(preset: str) -> Callable[[DataSource, Split, Transform | None, SyntheticConfig, int], Dataset]:
+    def build(source: DataSource, split: Split, transform: Transform | None, config: SyntheticConfig, seed: int) -> Dataset:
+        # the given config sets the size; the preset sets what the scenes hold, round by round
+        stages = synthetic_stages(preset, config.height, config.width)
+        return SyntheticStereo(source.count, split, seed=seed, transform=transform, stages=stages)
+
+    return build
 
 
 #: The largest ``synthetic:N`` (scenes are generated on the fly, but indices must stay sane).
@@ -96,8 +102,12 @@ DATASETS: Mapping[str, DatasetEntry] = {
                                    **_MIDDLEBURY),
     "eth3d": DatasetEntry(_from_folder(ETH3DDataset), description="ETH3D two-view training",
                           headline=("bad_1", "noc"), eval_split="all"),
-    "synthetic": DatasetEntry(_synthetic, needs_path=False, description="procedural FlyingThings3D-like pairs",
+    "synthetic": DatasetEntry(_synthetic("default"), needs_path=False, preset="default",
+                              description="procedural stereo pairs, easy to hard over the four rounds (the default)",
                               **_SCENEFLOW),
+    "synthetic-flyingthings": DatasetEntry(_synthetic("flyingthings"), needs_path=False, preset="flyingthings",
+                                           description="procedural FlyingThings3D-like pairs (the default before 0.3)",
+                                           **_SCENEFLOW),
 }
 
 

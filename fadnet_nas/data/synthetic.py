@@ -45,6 +45,12 @@ class SyntheticConfig:
 
     ``max_disp`` (pixels) defaults to ``min(width / 4, 64)``; background disparities stay in
     ``[0, 0.35 max_disp]`` and object disparities in ``[0.25 max_disp, max_disp]``.
+
+    Difficulty, each 1.0 for the FlyingThings-like scenes (those values give the same samples
+    as before the knobs existed): ``photometric`` scales the per-view camera differences (gain,
+    bias, gamma, noise; 0 or False: identical cameras), ``weak_texture`` the chance of weakly
+    textured surfaces and patches, ``repetitive`` that of stripes and checkers, ``slant`` the
+    largest surface slopes.
     """
 
     height: int = 256
@@ -52,9 +58,15 @@ class SyntheticConfig:
     max_disp: float | None = None
     min_objects: int = 3
     max_objects: int = 8
-    photometric: bool = True
+    photometric: bool | float = True
+    weak_texture: float = 1.0
+    repetitive: float = 1.0
+    slant: float = 1.0
 
     def __post_init__(self) -> None:
+        for key in ("photometric", "weak_texture", "repetitive", "slant"):
+            if not 0.0 <= float(getattr(self, key)) <= 2.0:
+                raise ValueError(f"{key} must be in [0, 2], got {getattr(self, key)}")
         if self.height < 16 or self.width < 16:
             raise ValueError(f"synthetic size must be at least 16x16, got {self.height}x{self.width}")
         if not 1 <= self.min_objects <= self.max_objects:
@@ -125,15 +137,16 @@ def _plane(
 def _scene(rng: np.random.Generator, config: SyntheticConfig) -> list[_Layer]:
     """Background first, then the objects (their order does not matter: depth decides)."""
     h, w, max_disp = config.height, config.width, config.resolved_max_disp
-    d0, bx, by, slack = _plane(rng, 0.0, 0.35 * max_disp, w / 2, h / 2, 0.2)
+    weak, rep, slant = config.weak_texture, config.repetitive, config.slant
+    d0, bx, by, slack = _plane(rng, 0.0, 0.35 * max_disp, w / 2, h / 2, 0.2 * slant)
     # The right view looks up to max_disp pixels right of the left frame.
-    texture = random_texture(rng, h, w + int(math.ceil(max_disp)) + 4)
+    texture = random_texture(rng, h, w + int(math.ceil(max_disp)) + 4, weak, rep)
     layers = [_Layer(d0, bx, by, w / 2, h / 2, max(h, w), slack, texture, (0, 0))]
     short = min(h, w)
     for _ in range(int(rng.integers(config.min_objects, config.max_objects + 1))):
         radius = rng.uniform(0.1, 0.4) * short
         cx, cy = rng.uniform(0, w), rng.uniform(0, h)
-        d0, bx, by, slack = _plane(rng, 0.25 * max_disp, max_disp, radius, radius, 0.3)
+        d0, bx, by, slack = _plane(rng, 0.25 * max_disp, max_disp, radius, radius, 0.3 * slant)
         size = int(math.ceil(2 * radius)) + 6
         origin = (int(math.floor(cx - radius)) - 2, int(math.floor(cy - radius)) - 2)
         shape: dict[str, Any] = {}
@@ -144,7 +157,7 @@ def _scene(rng: np.random.Generator, config: SyntheticConfig) -> list[_Layer]:
             angles = np.sort(rng.uniform(0, 2 * np.pi, n))
             radii = radius * rng.uniform(0.55, 1.0, n)
             shape["polygon"] = np.stack([cx + radii * np.cos(angles), cy + radii * np.sin(angles)], axis=1)
-        layers.append(_Layer(d0, bx, by, cx, cy, radius, slack, random_texture(rng, size, size), origin, **shape))
+        layers.append(_Layer(d0, bx, by, cx, cy, radius, slack, random_texture(rng, size, size, weak, rep), origin, **shape))
     return layers
 
 
@@ -245,7 +258,8 @@ def generate_sample(
     nonocc = _visible_in_right(layers, disparity, config.resolved_max_disp)
     if config.photometric:
         camera_rng = np.random.default_rng([seed, stream, index, 1])
-        left, right = photometric_change(left, camera_rng), photometric_change(right, camera_rng)
+        strength = float(config.photometric)
+        left, right = photometric_change(left, camera_rng, strength), photometric_change(right, camera_rng, strength)
     return StereoSample(
         left=left, right=right, disparity=disparity, valid=np.ones((h, w), dtype=bool), nonocc=nonocc,
         name=f"synthetic/{split if split != 'all' else 'train'}/seed{seed}/{index:06d}",
@@ -254,6 +268,10 @@ def generate_sample(
 
 class SyntheticStereo(Dataset):
     """``count`` generated samples; "val" draws from a different stream than "train"/"all".
+
+    With ``stages`` (one config per training round, see :data:`PRESETS`), :meth:`for_round`
+    gives the samples of a round: a curriculum. Indexing the data set itself gives the last
+    stage, the one a model is validated on.
 
     >>> data = SyntheticStereo(count=8, config=SyntheticConfig(height=128, width=256))
     >>> len(data), data[3].name
@@ -267,8 +285,12 @@ class SyntheticStereo(Dataset):
         seed: int = 0,
         config: SyntheticConfig = SyntheticConfig(),
         transform: Transform | None = None,
+        stages: tuple[SyntheticConfig, ...] = (),
     ) -> None:
         self.split = check_split(split)
+        self.stages = tuple(stages)
+        if self.stages:
+            config = self.stages[-1]
         self.count = DEFAULT_COUNTS[split] if count is None else int(count)
         if self.count < 1:
             raise ValueError(f"count must be positive, got {self.count}")
@@ -282,3 +304,51 @@ class SyntheticStereo(Dataset):
             raise IndexError(f"synthetic index {index} out of range for {self.count} samples")
         sample = generate_sample(index, self.seed, self.config, self.split)
         return sample if self.transform is None else self.transform(sample)
+
+    def for_round(self, round_index: int) -> SyntheticStereo:
+        """The samples of training round ``round_index`` (0-based): its stage, or the last one."""
+        if not self.stages:
+            return self
+        config = self.stages[min(round_index, len(self.stages) - 1)]
+        return SyntheticStereo(self.count, self.split, self.seed, config, self.transform)
+
+
+#: Named kinds of generated scenes: one stage per training round (the last one repeats, and is the one
+#: validated on). ``disp`` is the largest disparity as a fraction of the width (None: min(W/4, 64) px);
+#: every other key is a :class:`SyntheticConfig` field.
+PRESETS: dict[str, tuple[dict[str, Any], ...]] = {
+    # FlyingThings3D-like in every round: 3-8 objects, disparities up to W/4 (at most 64), photometric change
+    "flyingthings": ({},),
+    # the easiest stereo task: 1-2 fronto-parallel objects, noise textures, W/8, identical cameras
+    "sanity": ({"min_objects": 1, "max_objects": 2, "disp": 1 / 8, "photometric": 0.0, "weak_texture": 0.0,
+                "repetitive": 0.0, "slant": 0.0},),
+    # the default: easy scenes first, harder ones in later rounds (set from benchmarks/bench_learning_curves.py)
+    "default": (
+        {"min_objects": 1, "max_objects": 3, "disp": 1 / 8, "photometric": 0.0, "weak_texture": 0.0,
+         "repetitive": 0.0, "slant": 0.5},
+        {"min_objects": 2, "max_objects": 4, "disp": 1 / 8, "photometric": 0.5, "weak_texture": 0.3,
+         "repetitive": 0.3, "slant": 1.0},
+        {"min_objects": 2, "max_objects": 5, "disp": 1 / 8, "photometric": 1.0, "weak_texture": 0.3,
+         "repetitive": 0.3, "slant": 1.0},
+    ),
+}
+DEFAULT_PRESET = "default"
+
+
+def synthetic_stages(name: str, height: int, width: int, **overrides: Any) -> tuple[SyntheticConfig, ...]:
+    """The stages of preset ``name`` at ``height x width``; ``overrides`` (config fields) apply to all."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown synthetic preset {name!r}; known: {', '.join(PRESETS)}")
+    stages = []
+    for stage in PRESETS[name]:
+        fields = dict(stage)
+        fraction = fields.pop("disp", None)
+        if fraction is not None:
+            fields["max_disp"] = float(fraction * width)
+        stages.append(SyntheticConfig(height=height, width=width, **{**fields, **overrides}))
+    return tuple(stages)
+
+
+def synthetic_preset(name: str, height: int, width: int, **overrides: Any) -> SyntheticConfig:
+    """The last stage of preset ``name`` (the one validated on) at ``height x width``."""
+    return synthetic_stages(name, height, width, **overrides)[-1]

@@ -54,16 +54,32 @@ def _waves(rng: np.random.Generator, height: int, width: int, checker: bool) -> 
     return 0.8 * pattern + 0.2 * _multiscale_noise(rng, height, width)
 
 
-def random_texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
-    """A random float32 ``(height, width, 3)`` texture in 0..255."""
-    kind = rng.choice(("noise", "stripes", "checker", "flat"), p=(0.5, 0.2, 0.12, 0.18))
+_KINDS = ("noise", "stripes", "checker", "flat")
+_KIND_P = np.array((0.5, 0.2, 0.12, 0.18))
+
+
+def random_texture(rng: np.random.Generator, height: int, width: int, weak: float = 1.0,
+                   repetitive: float = 1.0) -> np.ndarray:
+    """A random float32 ``(height, width, 3)`` texture in 0..255.
+
+    ``weak`` scales the chance of a weakly textured (nearly flat) surface and of weakly
+    textured patches carved out of a textured one; ``repetitive`` the chance of stripes and
+    checkers (ambiguous to match). 1.0 and 1.0 are the FlyingThings-like mix; noise takes up
+    what the others leave.
+    """
+    p = _KIND_P
+    if weak != 1.0 or repetitive != 1.0:
+        p = _KIND_P * np.array((1.0, repetitive, repetitive, weak))
+        p[0] = max(0.0, 1.0 - p[1:].sum())
+        p = p / p.sum()
+    kind = rng.choice(_KINDS, p=p)
     if kind == "noise":
         pattern = _multiscale_noise(rng, height, width)
     elif kind == "flat":
         pattern = 0.04 * _normalised(smooth_noise(rng, height, width, 24))
     else:
         pattern = _waves(rng, height, width, checker=kind == "checker")
-    if kind != "flat" and rng.random() < 0.3:
+    if kind != "flat" and rng.random() < 0.3 * weak:
         # Carve weakly textured patches out of a textured surface.
         keep = np.clip(2.0 * _normalised(smooth_noise(rng, height, width, 32)) + 0.5, 0.0, 1.0)
         pattern = pattern * keep
@@ -77,13 +93,20 @@ def random_texture(rng: np.random.Generator, height: int, width: int) -> np.ndar
     return np.clip(texture, 0.0, 255.0).astype(np.float32)
 
 
-def photometric_change(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One camera's response: gain (slightly per channel), bias, gamma and sensor noise."""
+def photometric_change(image: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
+    """One camera's response: gain (slightly per channel), bias, gamma and sensor noise.
+
+    ``strength`` scales every departure from the ideal camera (1.0: gain 0.8..1.2, bias ±12,
+    gamma 0.8..1.25, noise 0.5..2.5 levels); the random draws are the same at any strength.
+    """
     gain = rng.uniform(0.8, 1.2) * rng.uniform(0.97, 1.03, size=3)
     bias = rng.uniform(-12.0, 12.0) / 255.0
     gamma = rng.uniform(0.8, 1.25)
     # Uniform noise of the same standard deviation: a quarter of the cost of Gaussian samples.
     noise_std = rng.uniform(0.5, 2.5)
+    if strength != 1.0:
+        gain, bias, noise_std = 1.0 + strength * (gain - 1.0), strength * bias, strength * noise_std
+        gamma = gamma**strength
     noise = (rng.random(image.shape, dtype=np.float32) - 0.5) * np.float32(math.sqrt(12.0) * noise_std)
     response = np.clip(image / 255.0 * gain.astype(np.float32) + bias, 0.0, 1.0) ** gamma
     return np.clip(255.0 * response + noise, 0.0, 255.0).astype(np.float32)

@@ -75,8 +75,6 @@ class TrainConfig:
     #: since the last point); None: about 40 points over a run that writes a folder, none in memory; 0: none
     curve_every: int | None = None
     curve_samples: int = 16
-    #: "median": the disparity heads start at the median training disparity; a number: at that value
-    init_disparity: str | float | None = None
     jitter: bool = True  # colour jitter of the training crops
 
 
@@ -192,13 +190,6 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
             self.model = build_model(config.spec).to(self.device)
-            if config.init_disparity is not None:
-                value = config.init_disparity
-                if value == "median":
-                    samples = [train_data[i] for i in range(min(64, len(train_data)))]
-                    pixels = np.concatenate([s.disparity[s.valid & (s.disparity < config.spec.max_disp)] for s in samples])
-                    value = float(np.median(pixels))
-                self.model.start_at_disparity(float(value))
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
         self.module.inference_memory_format = torch.contiguous_format

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from fadnet_nas.data import StereoSample, SyntheticConfig, SyntheticStereo, build_dataset, generate_sample
+from fadnet_nas.data.synthetic import synthetic_preset
 
 SMALL = SyntheticConfig(height=128, width=256)
 CLEAN = SyntheticConfig(height=128, width=256, photometric=False)
@@ -131,9 +132,10 @@ def test_dataset_and_registry() -> None:
     assert len(data) == 3 and data[2].name == "synthetic/train/seed0/000002"
     with pytest.raises(IndexError):
         data[3]
-    mixed = build_dataset("synthetic:2,synthetic", "val", synthetic=SMALL)
+    mixed = build_dataset("synthetic:2,synthetic", "val", synthetic=SMALL)  # the size; the preset sets the content
     assert len(mixed) == 2 + 100
-    np.testing.assert_array_equal(mixed[0].left, generate_sample(0, config=SMALL, split="val").left)
+    default = synthetic_preset("default", 128, 256)
+    np.testing.assert_array_equal(mixed[0].left, generate_sample(0, config=default, split="val").left)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -168,3 +170,46 @@ def test_preview_cli_help_documents_defaults() -> None:
     for option in ("--out", "--count", "--height", "--width", "--seed", "--data"):
         assert option in result.stdout
     assert "(default: 4)" in result.stdout and "(default: 512)" in result.stdout
+
+
+def test_the_difficulty_knobs_at_one_give_the_flyingthings_samples_and_zero_photometric_the_clean_views() -> None:
+    legacy = synthetic_preset("flyingthings", 128, 256)
+    assert legacy == SMALL
+    knobs = SyntheticConfig(128, 256, photometric=1.0, weak_texture=1.0, repetitive=1.0, slant=1.0)
+    a, b = generate_sample(3, config=SMALL), generate_sample(3, config=knobs)
+    assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right) and np.array_equal(a.disparity, b.disparity)
+    clean, zero = generate_sample(3, config=CLEAN), generate_sample(3, config=SyntheticConfig(128, 256, photometric=0.0))
+    assert np.array_equal(clean.left, zero.left)
+    with pytest.raises(ValueError, match="slant must be in"):
+        SyntheticConfig(64, 128, slant=-1)
+
+
+def test_fewer_weak_and_repetitive_textures_and_no_slant_when_asked() -> None:
+    def weak_area(config: SyntheticConfig) -> float:
+        shares = []
+        for i in range(6):
+            s = generate_sample(i, config=config)
+            gradient = np.abs(np.diff(s.left.mean(axis=2), axis=1))
+            shares.append(float((cv2.blur(gradient, (9, 9)) < 0.3).mean()))
+        return float(np.mean(shares))
+
+    easy = SyntheticConfig(128, 256, weak_texture=0.0, repetitive=0.0, slant=0.0, photometric=0.0)
+    assert weak_area(easy) < 0.5 * weak_area(SyntheticConfig(128, 256, weak_texture=2.0, photometric=0.0))
+    for i in range(6):
+        # fronto-parallel surfaces: every surface has one disparity, so the map takes few values
+        assert len(np.unique(np.round(generate_sample(i, config=easy).disparity, 3))) <= 9
+
+
+def test_the_default_preset_is_a_curriculum_and_the_data_set_validates_on_its_last_stage() -> None:
+    from fadnet_nas.data.synthetic import PRESETS, synthetic_stages
+
+    stages = synthetic_stages("default", 128, 256)
+    assert len(stages) == len(PRESETS["default"]) >= 2
+    assert stages[0].photometric < stages[-1].photometric and stages[0].max_objects <= stages[-1].max_objects
+    train = build_dataset("synthetic:4", "train", synthetic=SyntheticConfig(128, 256))
+    assert train.config == stages[-1]
+    assert [train.for_round(r).config for r in range(6)] == [*stages, *[stages[-1]] * (6 - len(stages))]
+    first = train.for_round(0)[1]
+    assert np.array_equal(first.left, generate_sample(1, config=stages[0]).left)
+    legacy = build_dataset("synthetic-flyingthings:4", "train", synthetic=SyntheticConfig(128, 256))
+    assert legacy.for_round(0).config == SMALL and np.array_equal(legacy[2].left, generate_sample(2, config=SMALL).left)
