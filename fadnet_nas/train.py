@@ -139,9 +139,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = trainer.finish()
     if rank == 0:
         report.say(summary_table(summaries))
+        constant = trainer.constant
+        if constant is not None and summaries and summaries[-1].val_epe is not None:
+            ratio = summaries[-1].val_epe / constant.epe
+            verdict = "it has learnt to match" if ratio < 0.75 else "it predicts little more than a typical disparity"
+            report.say(f"best constant guess ({constant.value:.2f} px everywhere): val EPE {constant.epe:.3f}; "
+                       f"the model scores {ratio:.2f}x that: {verdict}")
         if len(trainer.skipped):
             report.say(f"skipped {len(trainer.skipped)} corrupt sample(s); see the warnings above")
-        report.say(f"weights: {out / 'final.pth'}; metrics: {out / 'metrics.csv'}")
+        report.say(f"weights: {out / 'final.pth'}; metrics: {out / 'metrics.csv'}; learning curve: {out / 'learning_curve.png'}")
         if world_size > 1:
             report.say(f"ranks hold identical weights: {'yes' if summary['ranks_identical'] else 'NO'}")
         report.result(summary)

@@ -324,12 +324,12 @@ PRESETS: dict[str, tuple[dict[str, Any], ...]] = {
                 "repetitive": 0.0, "slant": 0.0},),
     # the default: easy scenes first, harder ones in later rounds (set from benchmarks/bench_learning_curves.py)
     "default": (
-        {"min_objects": 1, "max_objects": 3, "disp": 1 / 8, "photometric": 0.0, "weak_texture": 0.0,
-         "repetitive": 0.0, "slant": 0.5},
-        {"min_objects": 2, "max_objects": 4, "disp": 1 / 8, "photometric": 0.5, "weak_texture": 0.3,
-         "repetitive": 0.3, "slant": 1.0},
-        {"min_objects": 2, "max_objects": 5, "disp": 1 / 8, "photometric": 1.0, "weak_texture": 0.3,
-         "repetitive": 0.3, "slant": 1.0},
+        # round 1: learn to match on the easiest scenes (fronto-parallel, noise textures, identical cameras)
+        {"min_objects": 1, "max_objects": 2, "photometric": 0.0, "weak_texture": 0.0, "repetitive": 0.0, "slant": 0.0},
+        {"min_objects": 1, "max_objects": 3, "photometric": 0.25, "weak_texture": 0.25, "repetitive": 0.25, "slant": 0.5},
+        {"min_objects": 2, "max_objects": 4, "photometric": 0.5, "weak_texture": 0.5, "repetitive": 0.5, "slant": 1.0},
+        # round 4, and validation: slanted surfaces, occlusions, some weak and repetitive texture, full camera differences
+        {"min_objects": 2, "max_objects": 5, "photometric": 1.0, "weak_texture": 0.5, "repetitive": 0.5, "slant": 1.0},
     ),
 }
 DEFAULT_PRESET = "default"

@@ -39,7 +39,7 @@ from .study import (
 )
 
 DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 12 min on 2 CPU cores at --device agx (README)
-QUICK = dict(trials=4, proxy_steps=1, train_samples=4, val_samples=2, crop=(64, 128))
+QUICK = dict(trials=4, proxy_steps=4, train_samples=4, val_samples=2, crop=(64, 128))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,9 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--study-name", default=None, help="study to create or resume; default: derived from space, "
                                                       "device, budget and resolution")
     p.add_argument("--quick", action="store_true",
-                   help="smoke run: 4 trials, 1 proxy step per round, 4 training / 2 validation samples")
+                   help="smoke run: 4 trials, 4 proxy steps, 4 training / 2 validation samples")
     p.add_argument("--proxy-steps", type=int, default=None,
-                   help=f"training steps per round of the accuracy proxy (four rounds; default {DEFAULT_PROXY_STEPS})")
+                   help=f"training steps of the accuracy proxy, the four-round schedule scaled to them in its own "
+                        f"proportions (default {DEFAULT_PROXY_STEPS})")
     p.add_argument("--proxy-device", default="auto", help="torch device the accuracy proxy trains on (auto, cpu, cuda:N)")
     p.add_argument("--proxy-data", default="synthetic", metavar="NAME[:PATH][,...]",
                    help="data the accuracy proxy trains and validates on (as train --data; default: the embedded "
@@ -114,7 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                         + ("-quick" if args.quick else ""))
     prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "--names")
     settings = SearchSettings(args.budget_ms, label, resolution, space.name,
-                              {"steps_per_round": proxy.steps, "crop": list(proxy.crop), "batch_size": proxy.batch_size,
+                              {"steps": proxy.steps, "crop": list(proxy.crop), "batch_size": proxy.batch_size,
                                "train_samples": proxy.train_samples, "val_samples": proxy.val_samples,
                                "data": proxy.data}, args.prune_factor)
     output_folder(args.out)  # before any trial runs: a file in its place or a read-only folder fails now
@@ -137,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     report.say(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at "
-               f"{resolution}, proxy {proxy.steps} steps x 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch "
+               f"{resolution}, proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch "
                f"{proxy.batch_size} (a constant guess scores EPE {study.user_attrs['proxy_constant_epe']:.3f})")
     objective = SearchObjective(space, base, args.budget_ms, target, args.height, args.width, proxy, storage,
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),

@@ -1,4 +1,4 @@
-"""The accuracy proxy: the four-round schedule compressed to a few steps, then validation EPE.
+"""The accuracy proxy: the four-round schedule scaled down to a few hundred steps, then validation EPE.
 
 Every candidate is trained from the same seed on the same batches (the trainer's batches are a
 function of seed, round and step), so the proxy EPE is a deterministic function of the spec:
@@ -13,14 +13,18 @@ from ..data import EvalTransform, SyntheticConfig, build_dataset, dataset_entry
 from ..evaluation import constant_guess, evaluate
 from ..spec import Spec
 from ..training import TrainConfig, Trainer, load_schedule
+from ..training.schedule import scaled_schedule
 
 
 @dataclass(frozen=True)
 class ProxyConfig:
     """How candidates are trained for the proxy (defaults: the ``python -m fadnet_nas.search`` ones)."""
 
-    steps: int = 40  # per round, four rounds
-    crop: tuple[int, int] = (64, 128)
+    #: steps in all: the synthetic schedule scaled to them in its own proportions (50/50/50/250). Shorter,
+    #: or at 64x128 (whose 1/8 features are 16 columns wide), no candidate beats the constant guess
+    #: (benchmarks/bench_learning_curves.py)
+    steps: int = 400
+    crop: tuple[int, int] = (128, 256)
     batch_size: int = 4
     train_samples: int = 4096  # generated on the fly: every step sees new scenes
     val_samples: int = 16
@@ -33,7 +37,7 @@ class ProxyConfig:
 def _datasets(config: ProxyConfig):  # noqa: ANN202 - (train, val) torch data sets
     h, w = config.crop
     synthetic = SyntheticConfig(h, w)
-    generated = ":" not in config.data and dataset_entry(config.data).synthetic
+    generated = ":" not in config.data and dataset_entry(config.data).preset is not None
     name = f"{config.data}:{config.train_samples}" if generated else config.data
     train = build_dataset(name, "train", synthetic=synthetic, seed=config.seed)
     val_name = f"{config.data}:{config.val_samples}" if generated else name
@@ -53,13 +57,14 @@ def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
 
 
 def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
-    """Validation EPE of ``spec`` after ``4 x config.steps`` training steps.
+    """Validation EPE of ``spec`` after ``config.steps`` training steps (the schedule scaled to them).
 
     >>> import fadnet_nas
     >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
     """
     train, val = _datasets(config)
-    schedule = load_schedule(config.schedule).with_length(steps=config.steps)
+    schedule = load_schedule(config.schedule)
+    schedule = scaled_schedule(schedule, config.steps) if schedule.rounds[0].steps else schedule.with_length(steps=config.steps)
     # in memory (no out_dir: nothing written) and quiet: the search prints its own table
     train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=config.batch_size,
                                crop_size=config.crop, device=config.device, seed=config.seed,

@@ -102,6 +102,28 @@ class Schedule:
         return dataclasses.replace(self, rounds=tuple(shortened(r) for r in self.rounds))
 
 
+def scaled_schedule(schedule: Schedule, total_steps: int) -> Schedule:
+    """``schedule`` (step-based) shortened or stretched to ``total_steps`` in its own proportions.
+
+    Each round keeps its share of the steps (at least one) and its learning-rate decay keeps its
+    place within the round; the search's proxy is the synthetic schedule scaled this way.
+
+    >>> [r.steps for r in scaled_schedule(synthetic_schedule(), 400).rounds]
+    [50, 50, 50, 250]
+    """
+    lengths = [r.steps for r in schedule.rounds]
+    if None in lengths:
+        raise ValueError("only a step-based schedule can be scaled to a number of steps")
+    total = sum(lengths)
+
+    def scaled(r: Round) -> Round:
+        steps = max(1, round(total_steps * r.steps / total))
+        return dataclasses.replace(r, steps=steps, lr_decay_every=max(1, round(r.lr_decay_every * steps / r.steps)),
+                                   warmup=round(r.warmup * steps / r.steps))
+
+    return dataclasses.replace(schedule, rounds=tuple(scaled(r) for r in schedule.rounds))
+
+
 def sceneflow_schedule() -> Schedule:
     """The paper's SceneFlow schedule: 20/20/20/30 epochs, lr 1e-4 halved every 10 epochs."""
     epochs = (20, 20, 20, 30)
@@ -112,10 +134,13 @@ def synthetic_schedule() -> Schedule:
     """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
 
     Step-based rounds with a larger learning rate (small models on small crops tolerate it),
-    halved every 150 steps; the last round is longer, as in the paper.
+    halved once in the middle of each round. The last round is five times as long as the others: the first three
+    (whose loss weights spread over the coarse scales) teach the network to match, and on the
+    embedded data most of the full-resolution accuracy comes in round 4, whose weight is all
+    there (``benchmarks/bench_learning_curves.py``).
     """
-    steps = (300, 300, 300, 400)
-    return Schedule(tuple(Round(w, steps=s, lr=1e-3, lr_decay_every=150) for w, s in zip(PAPER_WEIGHTS, steps)),
+    steps = (250, 250, 250, 1250)
+    return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // 2) for w, s in zip(PAPER_WEIGHTS, steps)),
                     name="synthetic")
 
 

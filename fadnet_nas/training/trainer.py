@@ -528,6 +528,7 @@ class Trainer:
             "rank_weight_checksums": checksums,
             "ranks_identical": len(set(checksums)) == 1,
             "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
+            "constant_guess": dataclasses.asdict(self.constant) if self.constant is not None else None,
         }
         if self.writes:
             payload = {"state_dict": self.module.state_dict(), "spec": self.config.spec.to_dict(),

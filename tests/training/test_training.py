@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -30,9 +31,9 @@ from ..helpers import ROOT, run_cli
 def test_shortened_schedule_compresses_the_lr_decay():
     short = load_schedule("synthetic").with_length(steps=20)
     assert [r.steps for r in short.rounds] == [20] * 4
-    # 300 steps halved every 150 -> 20 steps halved every 10; the 400-step round every 150 -> every 8
-    assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 8]
-    assert short.rounds[0].lr_at(0, 9) == 1e-3 and short.rounds[0].lr_at(0, 10) == 5e-4
+    # 250 steps halved every 125 -> 20 steps halved every 10; the 1250-step round every 625 -> every 10
+    assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 10]
+    assert short.rounds[0].lr_at(0, 9) == 2e-3 and short.rounds[0].lr_at(0, 10) == 1e-3
     epochs = sceneflow_schedule().with_length(epochs=2)
     assert [r.lr_decay_every for r in epochs.rounds] == [1, 1, 1, 1]
 
@@ -230,3 +231,26 @@ def test_initial_weights_depend_on_the_seed_only(tmp_path):
     torch.rand(1000)  # whatever else consumed random numbers in between
     second = _trainer(tmp_path, data).module.state_dict()
     assert all(torch.equal(first[k], second[k]) for k in first)
+
+
+def test_the_synthetic_schedule_keeps_its_shape_when_scaled_for_the_proxy():
+    from fadnet_nas.training.schedule import scaled_schedule, synthetic_schedule
+
+    full = synthetic_schedule()
+    assert tuple(r.weights for r in full.rounds) == PAPER_WEIGHTS
+    assert [r.steps for r in full.rounds] == [250, 250, 250, 1250]
+    proxy = scaled_schedule(full, 400)
+    assert [r.steps for r in proxy.rounds] == [50, 50, 50, 250]
+    # the learning rate is halved in the middle of every round, scaled or not
+    for schedule in (full, proxy):
+        for r in schedule.rounds:
+            assert r.lr_at(0, r.steps // 2 - 1) == r.lr and r.lr_at(0, r.steps // 2) == r.lr * r.lr_decay
+    assert [r.steps for r in scaled_schedule(full, 4).rounds] == [1, 1, 1, 2]  # every round at least one step
+    with pytest.raises(ValueError, match="step-based"):
+        scaled_schedule(sceneflow_schedule(), 100)
+
+
+def test_a_warm_up_ramps_the_first_steps_of_a_round():
+    schedule = load_schedule("synthetic")
+    r = dataclasses.replace(schedule.rounds[0], warmup=4)
+    assert [round(r.lr_at(0, s) / r.lr, 2) for s in range(6)] == [0.2, 0.4, 0.6, 0.8, 1.0, 1.0]
