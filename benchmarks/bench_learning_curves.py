@@ -70,10 +70,14 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
     "sanity-flat": ("sanity data, equal loss weights at every scale in every round", {"preset": "sanity", "weights": "flat"}),
     "sanity-wide": ("sanity scenes with max disparity W/4", {"preset": "sanity", "data": {"max_disp": 64.0}}),
     "default": ("the new default: the curriculum preset and the synthetic schedule", {}),
-    "default-lr2e-3": ("the new default with learning rate 2e-3", {"lr": 2e-3}),
-    "default-adam": ("the new default with plain Adam instead of AMSGrad", {"amsgrad": False}),
-    "proxy-350": ("the search's proxy: the default data and schedule scaled to 350 steps", {"total": 350}),
-    "proxy-350-64x128": ("the proxy at the old 64x128 crops", {"total": 350, "crop": (64, 128)}),
+    "default-v1": ("the curriculum preset, rounds 250/250/250/1000 at lr 1e-3 (first version)",
+                   {"lengths": (250, 250, 250, 1000), "lr": 1e-3}),
+    "default-v1-adam": ("default-v1 with plain Adam instead of AMSGrad",
+                        {"lengths": (250, 250, 250, 1000), "lr": 1e-3, "amsgrad": False}),
+    "default-v1-lr2e-3": ("default-v1 at lr 2e-3 (what became the default, with round 4 at 1250 steps, then 200/200/200/700 to fit 10 minutes)",
+                          {"lengths": (250, 250, 250, 1000), "lr": 2e-3}),
+    "proxy": ("the search's proxy: the default data and schedule scaled to 400 steps", {"total": 400}),
+    "proxy-64x128": ("the search's proxy at the old 64x128 crops", {"total": 400, "crop": (64, 128)}),
     "default-flyingthings": ("the FlyingThings-like set with the new synthetic schedule", {"preset": "flyingthings"}),
 }
 

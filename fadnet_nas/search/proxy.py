@@ -20,11 +20,11 @@ from ..training.schedule import scaled_schedule
 class ProxyConfig:
     """How candidates are trained for the proxy (defaults: the ``python -m fadnet_nas.search`` ones)."""
 
-    #: steps in all: the synthetic schedule scaled to them in its own proportions (50/50/50/250). Shorter,
-    #: or at 64x128 (whose 1/8 features are 16 columns wide), no candidate beats the constant guess
-    #: (benchmarks/bench_learning_curves.py)
-    steps: int = 400
-    crop: tuple[int, int] = (128, 256)
+    #: steps in all: the synthetic schedule scaled to them in its own proportions (25/25/25/86). As short
+    #: as a 10-minute CPU search allows; too short to learn matching (benchmarks/bench_learning_curves.py:
+    #: FADNet-T needs about 500 steps at 128x256, and learns nothing in 600 at 64x128): see README
+    steps: int = 160
+    crop: tuple[int, int] = (64, 128)
     batch_size: int = 4
     train_samples: int = 4096  # generated on the fly: every step sees new scenes
     val_samples: int = 16

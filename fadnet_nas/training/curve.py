@@ -45,17 +45,19 @@ def plot_learning_curve(path: str | Path, curve: Sequence[dict[str, Any]], histo
         if constant is not None:
             axes.axhline(constant.epe, color="black", linestyle="--",
                          label=f"best constant guess ({constant.value:.1f} px): EPE {constant.epe:.2f}")
-        starts: dict[int, int] = {}
+        # a point is recorded after its step, so a round ends at its last point's step and the next begins there
+        ends: dict[int, int] = {}
         for point in (*curve, *history):
-            starts[int(point["round"])] = min(starts.get(int(point["round"]), 1 << 62), int(point["global_step"]))
-        for number, step in sorted(starts.items())[1:]:
+            ends[int(point["round"])] = max(ends.get(int(point["round"]), 0), int(point["global_step"]))
+        starts = {number + 1: step for number, step in ends.items() if number + 1 in ends}
+        for number, step in sorted(starts.items()):
             axes.axvline(step, color="grey", linestyle=":", linewidth=1)
             axes.text(step, 1.0, f" round {number}", transform=axes.get_xaxis_transform(), va="top", fontsize=8,
                       color="grey")
         axes.set_xlabel("optimizer step")
         axes.set_ylabel("EPE (px)")
         axes.set_ylim(bottom=0)
-        heading = title + (f" ({len(starts)} of {rounds} rounds)" if rounds and len(starts) < rounds else "")
+        heading = title + (f" ({len(ends)} of {rounds} rounds)" if rounds and len(ends) < rounds else "")
         axes.set_title(heading)
         axes.grid(alpha=0.3)
         if axes.get_legend_handles_labels()[0]:

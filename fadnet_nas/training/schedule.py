@@ -108,8 +108,8 @@ def scaled_schedule(schedule: Schedule, total_steps: int) -> Schedule:
     Each round keeps its share of the steps (at least one) and its learning-rate decay keeps its
     place within the round; the search's proxy is the synthetic schedule scaled this way.
 
-    >>> [r.steps for r in scaled_schedule(synthetic_schedule(), 400).rounds]
-    [50, 50, 50, 250]
+    >>> [r.steps for r in scaled_schedule(synthetic_schedule(), 260).rounds]
+    [40, 40, 40, 140]
     """
     lengths = [r.steps for r in schedule.rounds]
     if None in lengths:
@@ -134,12 +134,12 @@ def synthetic_schedule() -> Schedule:
     """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
 
     Step-based rounds with a larger learning rate (small models on small crops tolerate it),
-    halved once in the middle of each round. The last round is five times as long as the others: the first three
+    halved once in the middle of each round. The last round is 3.5 times as long as the others: the first three
     (whose loss weights spread over the coarse scales) teach the network to match, and on the
     embedded data most of the full-resolution accuracy comes in round 4, whose weight is all
     there (``benchmarks/bench_learning_curves.py``).
     """
-    steps = (250, 250, 250, 1250)
+    steps = (200, 200, 200, 700)
     return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // 2) for w, s in zip(PAPER_WEIGHTS, steps)),
                     name="synthetic")
 

@@ -31,7 +31,7 @@ from ..helpers import ROOT, run_cli
 def test_shortened_schedule_compresses_the_lr_decay():
     short = load_schedule("synthetic").with_length(steps=20)
     assert [r.steps for r in short.rounds] == [20] * 4
-    # 250 steps halved every 125 -> 20 steps halved every 10; the 1250-step round every 625 -> every 10
+    # 200 steps halved every 100 -> 20 steps halved every 10; the 700-step round every 350 -> every 10
     assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 10]
     assert short.rounds[0].lr_at(0, 9) == 2e-3 and short.rounds[0].lr_at(0, 10) == 1e-3
     epochs = sceneflow_schedule().with_length(epochs=2)
@@ -238,9 +238,9 @@ def test_the_synthetic_schedule_keeps_its_shape_when_scaled_for_the_proxy():
 
     full = synthetic_schedule()
     assert tuple(r.weights for r in full.rounds) == PAPER_WEIGHTS
-    assert [r.steps for r in full.rounds] == [250, 250, 250, 1250]
-    proxy = scaled_schedule(full, 400)
-    assert [r.steps for r in proxy.rounds] == [50, 50, 50, 250]
+    assert [r.steps for r in full.rounds] == [200, 200, 200, 700]
+    proxy = scaled_schedule(full, 260)
+    assert [r.steps for r in proxy.rounds] == [40, 40, 40, 140]
     # the learning rate is halved in the middle of every round, scaled or not
     for schedule in (full, proxy):
         for r in schedule.rounds:
