@@ -74,7 +74,7 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
                    {"lengths": (250, 250, 250, 1000), "lr": 1e-3}),
     "default-v1-adam": ("default-v1 with plain Adam instead of AMSGrad",
                         {"lengths": (250, 250, 250, 1000), "lr": 1e-3, "amsgrad": False}),
-    "default-v1-lr2e-3": ("default-v1 at lr 2e-3 (what became the default, with round 4 at 1250 steps, then 200/200/200/700 to fit 10 minutes)",
+    "default-v1-lr2e-3": ("default-v1 at lr 2e-3 (the default keeps the rate, in 200/200/200/700 steps)",
                           {"lengths": (250, 250, 250, 1000), "lr": 2e-3}),
     "proxy": ("the search's proxy: the default data and schedule scaled to 400 steps", {"total": 400}),
     "proxy-64x128": ("the search's proxy at the old 64x128 crops", {"total": 400, "crop": (64, 128)}),

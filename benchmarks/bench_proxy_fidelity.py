@@ -1,7 +1,7 @@
 """Fidelity of the search's accuracy proxy: does a short proxy training rank specs like a longer one?
 
 Trains each spec twice from the same seed on the same synthetic stream: with the proxy
-(``--steps`` per round of the four-round schedule) and with a run ``--factor`` times longer,
+(``--steps`` in all, the four-round synthetic schedule scaled to them) and with a run ``--factor`` times longer,
 then reports both validation EPEs and Kendall's tau between them. Results are appended to
 ``--results`` (JSON) as they finish, so a stopped run resumes where it was.
 
@@ -34,7 +34,7 @@ DEFAULT_SPECS = "1:1,1:3,1:5,2:1,2:2,2:3,2:4,3:1,3:3,4:1,4:2,6:1"
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--specs", default=DEFAULT_SPECS, help="E:D ratio pairs over the FADNet++ backbone")
-    p.add_argument("--steps", type=int, default=ProxyConfig.steps, help="proxy steps per round")
+    p.add_argument("--steps", type=int, default=ProxyConfig.steps, help="proxy steps in all (the synthetic schedule scaled to them)")
     p.add_argument("--factor", type=int, default=4, help="the reference run is this many times longer")
     p.add_argument("--crop", default="x".join(map(str, ProxyConfig.crop)), help="training and validation size HxW")
     p.add_argument("--batch-size", type=int, default=ProxyConfig.batch_size)
@@ -57,7 +57,7 @@ def main() -> None:
 
     jobs = [(e, d, steps) for e, d in pairs for steps in (args.steps, args.steps * args.factor)]
     for e, d, steps in tqdm(jobs, desc="proxy fidelity", unit="run"):
-        key = f"{e}:{d}:{steps}:{h}x{w}:{args.batch_size}:{args.train_samples}:{args.val_samples}"
+        key = f"scaled:{e}:{d}:{steps}:{h}x{w}:{args.batch_size}:{args.train_samples}:{args.val_samples}"
         if key in done:
             continue
         start = time.perf_counter()
@@ -68,10 +68,10 @@ def main() -> None:
     rows = []
     for e, d in pairs:
         tail = f"{h}x{w}:{args.batch_size}:{args.train_samples}:{args.val_samples}"
-        short, long = done[f"{e}:{d}:{args.steps}:{tail}"], done[f"{e}:{d}:{args.steps * args.factor}:{tail}"]
+        short, long = done[f"scaled:{e}:{d}:{args.steps}:{tail}"], done[f"scaled:{e}:{d}:{args.steps * args.factor}:{tail}"]
         ms = agx.predict_ms(base.replace(encoder_ratio=e, decoder_ratio=d), 576, 960)
         rows.append((e, d, ms, short, long))
-    print(f"\n| E | D | AGX ms | proxy EPE ({args.steps}/round) | reference EPE ({args.steps * args.factor}/round) "
+    print(f"\n| E | D | AGX ms | proxy EPE ({args.steps} steps) | reference EPE ({args.steps * args.factor} steps) "
           f"| proxy s | reference s |")
     print("|---|---|---|---|---|---|---|")
     for e, d, ms, short, long in rows:

@@ -39,7 +39,7 @@ from .study import (
 )
 
 DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 12 min on 2 CPU cores at --device agx (README)
-QUICK = dict(trials=4, proxy_steps=4, train_samples=4, val_samples=2, crop=(64, 128))
+QUICK = dict(trials=4, proxy_steps=4, train_samples=4, val_samples=2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"training steps of the accuracy proxy, the four-round schedule scaled to them in its own "
                         f"proportions (default {DEFAULT_PROXY_STEPS})")
     p.add_argument("--proxy-device", default="auto", help="torch device the accuracy proxy trains on (auto, cpu, cuda:N)")
+    p.add_argument("--proxy-height", type=int, default=ProxyConfig.crop[0],
+                   help="height of the proxy's training crops and validation pairs (multiple of 64)")
+    p.add_argument("--proxy-width", type=int, default=ProxyConfig.crop[1],
+                   help="width of the proxy's training crops and validation pairs (multiple of 64)")
     p.add_argument("--proxy-data", default="synthetic", metavar="NAME[:PATH][,...]",
                    help="data the accuracy proxy trains and validates on (as train --data; default: the embedded "
                         "synthetic set)")
@@ -107,8 +111,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DataError as exc:
         raise UsageError("--proxy-data: " + re.sub(r"^--data:? ", "", str(exc))) from None
     proxy_device = resolve_device(args.proxy_device, profiles=False, option="--proxy-device").torch_device
-    proxy = ProxyConfig(steps=steps, device=str(proxy_device), data=args.proxy_data,
-                        **({k: QUICK[k] for k in ("train_samples", "val_samples", "crop")} if args.quick else {}))
+    crop = check_size(args.proxy_height, args.proxy_width, "--proxy-height/--proxy-width", exact=True)
+    proxy = ProxyConfig(steps=steps, device=str(proxy_device), data=args.proxy_data, crop=crop,
+                        **({k: QUICK[k] for k in ("train_samples", "val_samples")} if args.quick else {}))
     resolution = f"{args.height}x{args.width}"
     short = label.split(":", 1)[-1]
     name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}"

@@ -27,20 +27,24 @@ def pool_ground_truth(disparity: Tensor, valid: Tensor, factor: int) -> tuple[Te
 
 
 def multiscale_loss(outputs: Sequence[Tensor], disparity: Tensor, valid: Tensor, weights: Sequence[float],
-                    max_disp: float) -> Tensor:
+                    max_disp: float, pooled: dict[int, tuple[Tensor, Tensor]] | None = None) -> Tensor:
     """Weighted sum over scales of smooth L1 on valid pixels (``0 < gt < max_disp``).
 
     ``outputs[s]`` is the prediction at ``1/2**s``; scales whose weight is 0 are skipped.
+    ``pooled`` caches the ground truth and mask of each scale between calls on the same batch.
     """
     if len(weights) != len(outputs):
         raise ValueError(f"{len(weights)} loss weights for {len(outputs)} outputs")
+    pooled = {} if pooled is None else pooled
     total = outputs[0].new_zeros(())
     for output, weight in zip(outputs, weights):
         if weight == 0:
             continue
         factor = disparity.shape[-1] // output.shape[-1]
-        gt, ok = pool_ground_truth(disparity, valid, factor)
-        mask = ok & (gt > 0) & (gt < max_disp)
+        if factor not in pooled:
+            gt, ok = pool_ground_truth(disparity, valid, factor)
+            pooled[factor] = gt, ok & (gt > 0) & (gt < max_disp)
+        gt, mask = pooled[factor]
         if mask.any():
             total = total + weight * F.smooth_l1_loss(output[mask], gt[mask], reduction="mean")
     return total
@@ -48,6 +52,7 @@ def multiscale_loss(outputs: Sequence[Tensor], disparity: Tensor, valid: Tensor,
 
 def fadnet_loss(rbnetc_outputs: Sequence[Tensor], final_outputs: Sequence[Tensor], disparity: Tensor,
                 valid: Tensor, weights: Sequence[float], max_disp: float) -> Tensor:
-    """The loss is applied to both networks' seven outputs and summed."""
-    return (multiscale_loss(rbnetc_outputs, disparity, valid, weights, max_disp)
-            + multiscale_loss(final_outputs, disparity, valid, weights, max_disp))
+    """The loss is applied to both networks' seven outputs and summed (the pooled ground truth computed once)."""
+    pooled: dict[int, tuple[Tensor, Tensor]] = {}
+    return (multiscale_loss(rbnetc_outputs, disparity, valid, weights, max_disp, pooled)
+            + multiscale_loss(final_outputs, disparity, valid, weights, max_disp, pooled))

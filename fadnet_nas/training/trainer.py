@@ -198,7 +198,8 @@ class Trainer:
             self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
         schedule = config.schedule
         self.optimizer = torch.optim.Adam(self.module.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas,
-                                          amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay)
+                                          amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay,
+                                          foreach=True)  # one kernel per step for all parameters, not one each
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp)
         self.position = Position()
