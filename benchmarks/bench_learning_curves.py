@@ -82,8 +82,8 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
-def _flat(schedule):
-    weights = (1.0,) * 7
+def _same_weights(schedule, weights):
+    """``schedule`` with ``weights`` in every round."""
     return dataclasses.replace(schedule, rounds=tuple(dataclasses.replace(r, weights=weights) for r in schedule.rounds))
 
 
@@ -122,10 +122,9 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     if "amsgrad" in overrides:
         schedule = dataclasses.replace(schedule, amsgrad=overrides["amsgrad"])
     if overrides.get("weights") == "flat":
-        schedule = _flat(schedule)
+        schedule = _same_weights(schedule, (1.0,) * 7)
     if overrides.get("weights") == "final":  # round 4's weights (full resolution only) in every round
-        schedule = dataclasses.replace(schedule, rounds=tuple(dataclasses.replace(r, weights=schedule.rounds[-1].weights)
-                                                              for r in schedule.rounds))
+        schedule = _same_weights(schedule, schedule.rounds[-1].weights)
     if "total" in overrides:
         schedule = scaled_schedule(schedule, overrides["total"])
     if "lengths" in overrides:  # steps per round; the decay keeps its place (halved twice per 300 steps)
