@@ -149,6 +149,7 @@ VOCABULARY = {
     "export": {"out", "json"},
     "profile": {"size", "device", "out", "progress", "json"},
     "data": {"size", "out", "json"},
+    "supernet": {"size", "device", "progress", "json"},
 }
 SPELLING = {"size": ("--height", "--width"), "device": ("--device",), "out": ("-o", "--out"),
             "progress": ("--no-progress",), "json": ("--json",)}

@@ -18,6 +18,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "export": ("fadnet_nas.export", "re-export a study's best.yaml, Pareto variants and plot"),
     "profile": ("fadnet_nas.profile", "measure a device and write its latency profile"),
     "data": ("fadnet_nas.data.__main__", "stereo data tools (preview samples as PNG files)"),
+    "supernet": ("fadnet_nas.supernet.__main__", "train a weight-sharing supernet and score subnets of it"),
 }
 
 Main = Callable[[Sequence[str] | None], int]

@@ -42,10 +42,12 @@ class StrideOneTransposedConv(nn.ConvTranspose2d):
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3, padding: int = 1, bias: bool = True) -> None:
         super().__init__(in_channels, out_channels, kernel_size, 1, padding, bias=bias)
         self._cache: tuple | None = None
+        #: False for modules whose weight is a new tensor every call (a supernet's slices)
+        self.cache_weights = True
 
     def _conv_weight(self) -> torch.Tensor:
         weight = self.weight
-        if torch.is_grad_enabled() and weight.requires_grad:
+        if (torch.is_grad_enabled() and weight.requires_grad) or not self.cache_weights:
             return weight.flip(2, 3).transpose(0, 1)
         key = (weight._version, weight.data_ptr(), weight.device, weight.dtype)
         if self._cache is None or self._cache[0] != key:

@@ -189,7 +189,7 @@ class Trainer:
         # the initial weights are a function of the seed alone, whatever ran before in the process
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.model = build_model(config.spec).to(self.device)
+            self.model = self._build_model().to(self.device)
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
         self.module.inference_memory_format = torch.contiguous_format
@@ -219,6 +219,17 @@ class Trainer:
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
+
+    def _build_model(self) -> torch.nn.Module:
+        """The network this run trains (a subclass trains a supernet)."""
+        return build_model(self.config.spec)
+
+    def _extra_state(self) -> dict[str, Any]:
+        """More entries for ``last.pth`` (a subclass's own settings, checked on resume)."""
+        return {}
+
+    def _check_extra_state(self, state: dict[str, Any]) -> None:
+        """Raise :class:`TrainingError` if ``state`` (a ``last.pth``) was written by another kind of run."""
 
     # checkpoints ---------------------------------------------------------------------------
     @property
@@ -267,6 +278,7 @@ class Trainer:
             "curve_window": self._curve_epes,
             "summaries": [dataclasses.asdict(s) for s in self.summaries],
             "skipped": self.skipped,
+            **self._extra_state(),
         }
         atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
         self._write_metrics()
@@ -307,6 +319,7 @@ class Trainer:
                                 f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
         if schedule_from_dict(state["schedule"]).rounds != self.config.schedule.rounds:
             raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
+        self._check_extra_state(state)
         self.module.load_state_dict(state["state_dict"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scaler.load_state_dict(state["scaler"])
@@ -533,7 +546,7 @@ class Trainer:
         }
         if self.writes:
             payload = {"state_dict": self.module.state_dict(), "spec": self.config.spec.to_dict(),
-                       "summary": summary}
+                       "summary": summary, **self._extra_state()}
             atomic_save(self.out / "final.pth", lambda f: torch.save(payload, f))
             atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
         return summary

@@ -1,0 +1,175 @@
+"""One set of FADNet++ weights that runs any (E, D) within it: the weight-sharing supernet.
+
+The supernet is a plain :class:`~fadnet_nas.model.FADNet` at the widest ratios it covers
+(``E_max``, ``D_max``), so its ``state_dict`` is a normal checkpoint of that spec. Subnet (E, D) is
+the same module tree at smaller widths, run with tensors sliced out of the supernet's:
+
+- every weight takes its first ``C_out`` outputs and first ``C_in`` inputs (each half by its own
+  ratio); BN takes the first ``C`` channels of its affine parameters and running statistics;
+- a layer that reads a concatenation is sliced part by part, at the offsets the widest layout gives
+  each part: ``conv3_1`` of RB-NetC reads ``[redir | correlation]``, every ``iconv`` reads
+  ``[upconv | upflow | skip]`` (``../shared/design/fadnet_pp_architecture.md``, "Slicing").
+
+The active path runs through :func:`torch.func.functional_call` on a shape-only (meta-device) copy
+of the subnet, so gradients flow into the shared weights, and :meth:`Supernet.extract` returns the
+same subnet as an ordinary ``build_model(spec)`` model holding copies of those slices: its outputs
+equal the active path's (tested) because both are the same module code on the same tensors. The
+correlation's mean over feature channels then divides by the active width, as it must.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import torch
+from torch import Tensor
+from torch.func import functional_call
+
+from ..errors import SpecError
+from ..model import build_model
+from ..model.blocks import ProvisionedConv, StrideOneTransposedConv
+from ..model.fadnet import FADNet
+from ..spec import Spec
+
+Pair = tuple[int, int]
+
+
+def concatenated_inputs(spec: Spec) -> dict[str, tuple[int, tuple[int, ...]]]:
+    """``{parameter name: (input dim, widths of the concatenated parts)}`` of the layers that read a concat."""
+    parts: dict[str, tuple[int, tuple[int, ...]]] = {}
+    with torch.device("meta"):
+        model = build_model(spec)
+    post = model.cunet.post_correlation
+    for name, module in getattr(model.cunet, post).named_modules():
+        if isinstance(module, ProvisionedConv):
+            # cat(redir, correlation) into a weight provisioned for the largest correlation range
+            parts[f"cunet.{post}.{name}.conv.weight"] = (1, (spec.redir_width, spec.provisioned_range))
+    for net in ("cunet", "dispnetres"):
+        for level in range(6):
+            skip = spec.encoder_width(level) if level > 0 else spec.input_channels
+            # a transposed conv's weight is (in, out, k, k): inputs are dim 0
+            parts[f"{net}.iconv{level}.weight"] = (0, (spec.decoder_width(level), 1, skip))
+    return parts
+
+
+def _segments(super_widths: Sequence[int], sub_widths: Sequence[int]) -> list[tuple[int, int]]:
+    """(start, length) in the widest layout of each part of the subnet's concatenation."""
+    starts, offset = [], 0
+    for width in super_widths:
+        starts.append(offset)
+        offset += width
+    return list(zip(starts, sub_widths))
+
+
+def slice_tensor(full: Tensor, shape: Sequence[int], parts: dict[int, list[tuple[int, int]]] | None = None) -> Tensor:
+    """``full`` cut down to ``shape``: the leading entries of every dim, or the given segments of a dim.
+
+    A single segment gives a view (gradients and in-place BN statistics reach ``full``); several
+    are concatenated.
+    """
+    out = full
+    for dim, size in enumerate(shape):
+        segments = (parts or {}).get(dim, [(0, size)])
+        if sum(length for _, length in segments) != size or any(start + length > full.shape[dim] for start, length in segments):
+            raise ValueError(f"cannot slice {tuple(full.shape)} to {tuple(shape)} along dim {dim} with {segments}")
+        pieces = [out.narrow(dim, start, length) for start, length in segments]
+        out = pieces[0] if len(pieces) == 1 else torch.cat(pieces, dim)
+    return out
+
+
+class Supernet(FADNet):
+    """FADNet++ at the widest (E, D) of ``pairs``; ``forward(..., ratios=(E, D))`` runs a subnet.
+
+    ``base`` fixes everything but the ratios (channels, correlation, max disparity, block).
+
+    >>> import fadnet_nas
+    >>> net = Supernet(fadnet_nas.variant("fadnet-s"), [(1, 1), (2, 1), (4, 4)])
+    >>> net.spec.encoder_ratio, net.spec.decoder_ratio, net.smallest, net.largest
+    (4, 4, (1, 1), (4, 4))
+    """
+
+    def __init__(self, base: Spec, pairs: Iterable[Pair]) -> None:
+        pairs = sorted({(int(e), int(d)) for e, d in pairs})
+        if not pairs:
+            raise SpecError("a supernet needs at least one (encoder_ratio, decoder_ratio) pair to cover")
+        self.base = base
+        self.pairs: list[Pair] = pairs
+        widest = (max(e for e, _ in pairs), max(d for _, d in pairs))
+        super().__init__(base.replace(name=f"{base.name}-supernet-e{widest[0]}d{widest[1]}", encoder_ratio=widest[0],
+                                      decoder_ratio=widest[1]))
+        self.inference_memory_format = torch.contiguous_format  # slices of NCHW weights, in either mode
+        self._templates: dict[Pair, FADNet] = {}
+        self._plans: dict[Pair, dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]] = {}
+
+    @property
+    def largest(self) -> Pair:
+        return self.spec.encoder_ratio, self.spec.decoder_ratio
+
+    @property
+    def smallest(self) -> Pair:
+        return min(e for e, _ in self.pairs), min(d for _, d in self.pairs)
+
+    def covers(self, encoder_ratio: int, decoder_ratio: int) -> bool:
+        """Whether (E, D) is a slice of this supernet (within its widths and on the same base)."""
+        return 1 <= encoder_ratio <= self.largest[0] and 1 <= decoder_ratio <= self.largest[1]
+
+    def subnet_spec(self, encoder_ratio: int, decoder_ratio: int, name: str | None = None) -> Spec:
+        if not self.covers(encoder_ratio, decoder_ratio):
+            raise SpecError(f"(E={encoder_ratio}, D={decoder_ratio}) is outside the supernet's widths "
+                            f"(E <= {self.largest[0]}, D <= {self.largest[1]})")
+        return self.base.replace(name=name or f"{self.base.name}-e{encoder_ratio}d{decoder_ratio}",
+                                 encoder_ratio=encoder_ratio, decoder_ratio=decoder_ratio)
+
+    def _plan(self, pair: Pair) -> dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]:
+        """Shape and concat segments of every tensor of subnet ``pair`` (computed once per pair)."""
+        if pair not in self._plans:
+            sub = self.subnet_spec(*pair)
+            with torch.device("meta"):
+                template = build_model(sub)
+            template.inference_memory_format = torch.contiguous_format
+            for module in template.modules():
+                if isinstance(module, StrideOneTransposedConv):
+                    module.cache_weights = False  # its weight is a fresh slice every call
+            wide, narrow = concatenated_inputs(self.spec), concatenated_inputs(sub)
+            plan = {}
+            for name, tensor in (*template.named_parameters(), *template.named_buffers()):
+                parts = {}
+                if name in narrow:
+                    dim, widths = narrow[name]
+                    parts[dim] = _segments(wide[name][1], widths)
+                plan[name] = (tuple(tensor.shape), parts)
+            self._templates[pair], self._plans[pair] = template, plan
+        return self._plans[pair]
+
+    def sliced_state(self, encoder_ratio: int, decoder_ratio: int) -> dict[str, Tensor]:
+        """Subnet (E, D)'s parameters and buffers as slices of this supernet's (autograd-connected)."""
+        plan = self._plan((encoder_ratio, decoder_ratio))
+        state = {name: slice_tensor(p, *plan[name]) for name, p in self.named_parameters()}
+        # buffers are copies: a subnet's train-mode forward must not move the BN statistics of the
+        # largest (the supernet's own, which its validation uses); each subnet recalibrates its own
+        state.update({name: slice_tensor(b, *plan[name]).clone() for name, b in self.named_buffers()})
+        return state
+
+    def forward(self, left: Tensor, right: Tensor, return_initial: bool = False,  # noqa: ANN201 - as FADNet
+                ratios: Pair | None = None):
+        if ratios is None or tuple(ratios) == self.largest:
+            return super().forward(left, right, return_initial)
+        state = self.sliced_state(*ratios)
+        template = self._templates[tuple(ratios)]
+        template.train(self.training)
+        return functional_call(template, state, (left, right), {"return_initial": return_initial}, strict=True)
+
+    def extract(self, encoder_ratio: int, decoder_ratio: int, name: str | None = None) -> FADNet:
+        """Subnet (E, D) as a standalone ``build_model(spec)`` model holding copies of its slices.
+
+        The model is in the supernet's mode; its BN running statistics are the supernet's slices
+        (recalibrate them before scoring: see :func:`fadnet_nas.supernet.recalibrate_bn`).
+        """
+        spec = self.subnet_spec(encoder_ratio, decoder_ratio, name)
+        with torch.no_grad():
+            state = {k: v.detach().clone() for k, v in self.sliced_state(encoder_ratio, decoder_ratio).items()}
+        device = next(self.parameters()).device
+        model = build_model(spec).to(device)
+        model.load_state_dict(state, strict=True)
+        return model.train(self.training)
+

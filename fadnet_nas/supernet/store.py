@@ -1,0 +1,204 @@
+"""Where trained supernets live and how a search finds one: ``studies/supernets/<hash>/``.
+
+A supernet is identified by the content hash of everything that determines its weights: the
+base spec's network, the covered (E, D) pairs, the training data, schedule, length, crop, batch,
+seed and sandwich setting. Its folder is a normal run folder (``last.pth``, ``final.pth``,
+``metrics.csv``, ``curve.csv``, ``learning_curve.png``) plus ``supernet.json``, written last and
+atomically: a folder without it holds an unfinished (resumable) training.
+
+A search that needs pairs up to (E, D) reuses any finished supernet trained the same way whose
+widths cover (E, D), the narrowest such one, so a search for another budget or device does not
+train again unless it needs wider subnets.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from ..data import EvalTransform, SyntheticConfig, build_dataset, dataset_entry
+from ..errors import CheckpointError, TrainingError
+from ..files import atomic_write_text
+from ..model.checkpoint import read_checkpoint
+from ..spec import Spec, spec_from_dict
+from ..training import TrainConfig, load_schedule
+from ..training.schedule import Schedule, scaled_schedule
+from .scoring import SupernetScorer, calibration_batches
+from .slicing import Pair, Supernet
+from .training import Sandwich, SupernetTrainer
+
+DEFAULT_ROOT = Path("studies") / "supernets"
+MANIFEST = "supernet.json"
+
+
+@dataclass(frozen=True)
+class SupernetSettings:
+    """How a supernet is trained (and scored): its identity is the hash of these."""
+
+    base: Spec
+    pairs: tuple[Pair, ...]
+    data: str = "synthetic"
+    schedule: str = "synthetic"
+    #: steps in all, the schedule scaled to them in its own proportions (None: the schedule's own length)
+    steps: int | None = 450
+    crop: tuple[int, int] = (128, 256)
+    batch_size: int = 4
+    train_samples: int = 4096
+    val_samples: int = 16
+    calibration_batches: int = 4
+    seed: int = 0
+    sandwich: Sandwich = field(default_factory=Sandwich)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pairs", tuple(sorted({(int(e), int(d)) for e, d in self.pairs})))
+        object.__setattr__(self, "crop", tuple(self.crop))
+
+    def training_key(self) -> dict[str, Any]:
+        """Everything but the covered pairs: supernets with equal keys are interchangeable where they overlap."""
+        return {"base": self.base.content_hash, "data": self.data, "schedule": self.schedule, "steps": self.steps,
+                "crop": list(self.crop), "batch_size": self.batch_size, "train_samples": self.train_samples,
+                "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
+                "sandwich": self.sandwich.to_dict()}
+
+    @property
+    def content_hash(self) -> str:
+        blob = json.dumps({**self.training_key(), "pairs": [list(p) for p in self.pairs]}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    @property
+    def widest(self) -> Pair:
+        return max(e for e, _ in self.pairs), max(d for _, d in self.pairs)
+
+    def resolved_schedule(self) -> Schedule:
+        schedule = load_schedule(self.schedule)
+        if self.steps is None:
+            return schedule
+        return scaled_schedule(schedule, self.steps) if schedule.rounds[0].steps else schedule.with_length(steps=self.steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.training_key(), "base": self.base.to_dict(), "pairs": [list(p) for p in self.pairs],
+                "hash": self.content_hash}
+
+
+def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
+    return SupernetSettings(
+        base=spec_from_dict(data["base"], source=f"{source}: base"), pairs=tuple(tuple(p) for p in data["pairs"]),
+        data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
+        batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
+        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**data["sandwich"]))
+
+
+def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
+    """The training and validation sets of a supernet (generated data: sized by ``crop``)."""
+    synthetic = SyntheticConfig(*settings.crop)
+    generated = ":" not in settings.data and dataset_entry(settings.data).preset is not None
+    name = f"{settings.data}:{settings.train_samples}" if generated else settings.data
+    train = build_dataset(name, "train", synthetic=synthetic, seed=settings.seed)
+    val_name = f"{settings.data}:{settings.val_samples}" if generated else settings.data
+    val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=settings.seed)
+    return train, val
+
+
+@dataclass
+class TrainedSupernet:
+    """A finished supernet on disk: its folder, settings and (loaded lazily) weights."""
+
+    folder: Path
+    settings: SupernetSettings
+    manifest: dict[str, Any]
+
+    @property
+    def content_hash(self) -> str:
+        return self.settings.content_hash
+
+    def load(self, device: str = "cpu") -> Supernet:
+        state = read_checkpoint(self.folder / "final.pth")
+        net = Supernet(self.settings.base, self.settings.pairs)
+        try:
+            net.load_state_dict(state["state_dict"], strict=True)
+        except (KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"{self.folder / 'final.pth'}: does not hold this supernet's weights "
+                                  f"({str(exc).splitlines()[0]})") from None
+        return net.to(device).eval()
+
+    def scorer(self, device: str = "cpu") -> SupernetScorer:
+        train, val = datasets(self.settings)
+        s = self.settings
+        calibration = calibration_batches(train, s.crop, s.calibration_batches, s.batch_size, s.seed)
+        return SupernetScorer(self.load(device), val, calibration, s.data.split(":")[0], device, s.val_samples)
+
+
+def open_trained(folder: str | Path) -> TrainedSupernet:
+    """The finished supernet in ``folder`` (a CheckpointError if it is not one)."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise CheckpointError(f"{folder}: not a finished supernet (no {MANIFEST}; train one with python -m fadnet_nas.supernet)")
+    try:
+        manifest = json.loads(path.read_text())
+        settings = settings_from_dict(manifest["settings"], str(path))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{path}: not a supernet manifest ({type(exc).__name__}: {exc})") from None
+    return TrainedSupernet(folder, settings, manifest)
+
+
+def find_supernet(settings: SupernetSettings, root: str | Path = DEFAULT_ROOT) -> TrainedSupernet | None:
+    """The narrowest finished supernet under ``root`` trained like ``settings`` whose widths cover its pairs."""
+    root = Path(root)
+    need_e, need_d = settings.widest
+    found = []
+    for path in sorted(root.glob(f"*/{MANIFEST}")) if root.is_dir() else []:
+        try:
+            trained = open_trained(path.parent)
+        except CheckpointError:
+            continue
+        s = trained.settings
+        if s.training_key() == settings.training_key() and s.widest[0] >= need_e and s.widest[1] >= need_d:
+            found.append(trained)
+    return min(found, key=lambda t: (t.settings.widest[0] * t.settings.widest[1], str(t.folder))) if found else None
+
+
+def train_supernet(settings: SupernetSettings, root: str | Path = DEFAULT_ROOT, device: str = "cpu",
+                   progress: bool = True, report: bool = True, workers: int = 0, rank: int = 0, world_size: int = 1,
+                   on_trainer: Callable[[SupernetTrainer], None] | None = None) -> TrainedSupernet | None:
+    """Train (or resume, or just open) the supernet of ``settings`` in ``root/<hash>``.
+
+    Under DDP (``world_size > 1``) every rank trains its shard of each batch and rank 0 writes;
+    ranks other than 0 return None.
+    """
+    folder = Path(root) / settings.content_hash
+    if (folder / MANIFEST).is_file():
+        return open_trained(folder)
+    train, val = datasets(settings)
+    widest = Supernet(settings.base, settings.pairs).spec
+    config = TrainConfig(spec=widest, schedule=settings.resolved_schedule(), out_dir=folder,
+                         batch_size=settings.batch_size, crop_size=settings.crop, device=device, seed=settings.seed,
+                         workers=workers, val_samples=settings.val_samples, progress=progress, report=report,
+                         data_name=settings.data.split(":")[0], rank=rank, world_size=world_size)
+    trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
+    if (folder / "last.pth").is_file():
+        try:
+            trainer.resume()
+        except TrainingError as exc:
+            raise TrainingError(f"{exc} (or delete {folder} to start it again)") from None
+    if on_trainer is not None:
+        on_trainer(trainer)
+    started = time.time()
+    trainer.run()
+    summary = trainer.finish()
+    if rank != 0:
+        return None
+    manifest = {"format": "fadnet_nas.supernet/1", "settings": settings.to_dict(), "widest": widest.to_dict(),
+                "summary": summary, "train_seconds_this_session": time.time() - started,
+                "constant_guess": asdict(trainer.constant) if trainer.constant else None}
+    atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    return open_trained(folder)
+
+
+def with_pairs(settings: SupernetSettings, pairs: tuple[Pair, ...]) -> SupernetSettings:
+    return replace(settings, pairs=tuple(pairs))

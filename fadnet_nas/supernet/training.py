@@ -1,0 +1,118 @@
+"""Training a supernet: the four-round schedule with the sandwich rule at every step.
+
+At every step the largest subnet (the supernet itself), the smallest and ``random_subnets``
+others drawn from the covered pairs each run forward and backward on the same batch, their
+gradients accumulate, then one optimizer step (Universally Slimmable Networks' sandwich rule;
+BigNAS). With ``distill > 0`` every subnet but the largest also fits the largest's detached
+full-resolution prediction (in-place distillation), with that weight beside the ground-truth loss.
+
+Everything else is the :class:`~fadnet_nas.training.Trainer`: data, schedule, checkpoints, exact
+resume, DDP, the NaN guard, progress and metrics. The subnets of a step are a function of (seed,
+round, epoch, step), so a resumed run draws the same ones.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..errors import TrainingError
+from ..evaluation.metrics import epe as epe_metric
+from ..spec import Spec
+from ..training import TrainConfig, Trainer
+from ..training.losses import fadnet_loss
+from ..training.trainer import _mix
+from .slicing import Pair, Supernet
+
+
+@dataclass(frozen=True)
+class Sandwich:
+    """Which subnets train at each step, and how."""
+
+    #: random subnets besides the largest and the smallest
+    random_subnets: int = 1
+    #: weight of the in-place distillation term (0: ground truth only)
+    distill: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class SupernetTrainer(Trainer):
+    """A :class:`Trainer` whose model is a :class:`Supernet` trained with the sandwich rule.
+
+    ``config.spec`` must be the supernet's widest spec (``Supernet(base, pairs).spec``).
+    """
+
+    def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None, base: Spec,
+                 pairs: list[Pair], sandwich: Sandwich) -> None:
+        self.base, self.pairs, self.sandwich = base, sorted({tuple(p) for p in pairs}), sandwich
+        super().__init__(config, train_data, val_data)
+        if self.module.spec.content_hash != config.spec.content_hash:
+            raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.module.spec.name}, not the "
+                                f"configured spec {config.spec.name}")
+
+    def _build_model(self) -> Supernet:
+        return Supernet(self.base, self.pairs)
+
+    def _extra_state(self) -> dict[str, Any]:
+        return {"supernet": {"base": self.base.to_dict(), "pairs": [list(p) for p in self.pairs],
+                             "sandwich": self.sandwich.to_dict()}}
+
+    def _check_extra_state(self, state: dict[str, Any]) -> None:
+        if state.get("supernet") != self._extra_state()["supernet"]:
+            raise TrainingError(f"{self.checkpoint_path}: is not a checkpoint of this supernet (another base, "
+                                "covered pairs or sandwich setting); train it in another folder")
+
+    def subnets_at(self, round_index: int, epoch: int, step: int) -> list[Pair]:
+        """The subnets of one step: largest, smallest, then the random ones (no repeats)."""
+        largest, smallest = self.module.largest, self.module.smallest
+        chosen = [largest] + ([smallest] if smallest != largest else [])
+        others = [p for p in self.pairs if p not in chosen]
+        count = min(self.sandwich.random_subnets, len(others))
+        if count:
+            rng = np.random.default_rng(_mix(self.config.seed, round_index, epoch, step, 0x5A4D))
+            chosen += [others[i] for i in sorted(rng.choice(len(others), size=count, replace=False))]
+        return chosen
+
+    def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
+        left = batch["left"].to(self.device, non_blocking=True)
+        right = batch["right"].to(self.device, non_blocking=True)
+        gt = batch["disparity"].to(self.device, non_blocking=True)
+        valid = batch["valid"].to(self.device, non_blocking=True)
+        max_disp = self.config.spec.max_disp
+        p = self.position
+        subnets = self.subnets_at(p.round, p.epoch, p.step)
+        self.optimizer.zero_grad(set_to_none=True)
+        total, largest_epe, teacher = 0.0, float("nan"), None
+        for i, pair in enumerate(subnets):
+            last = i == len(subnets) - 1
+            # DDP: gradients are averaged across ranks once, after the last subnet's backward
+            sync = self.model.no_sync() if (self.model is not self.module and not last) else contextlib.nullcontext()
+            with sync:
+                with torch.autocast(self.device.type, enabled=self.amp):
+                    initial, final = self.model(left, right, ratios=pair)
+                initial = [o.float() for o in initial]
+                final = [o.float() for o in final]
+                loss = fadnet_loss(initial, final, gt, valid, weights, max_disp)
+                if teacher is not None and self.sandwich.distill > 0:
+                    target, ok = teacher
+                    loss = loss + self.sandwich.distill * fadnet_loss(initial, final, target, ok, weights, max_disp)
+                if not torch.isfinite(loss):
+                    raise TrainingError(f"non-finite loss ({loss.item()}) of subnet E={pair[0]} D={pair[1]} {self._where()}")
+                self.scaler.scale(loss).backward()
+            total += loss.item()
+            if i == 0:
+                largest_epe = epe_metric(final[0].detach(), gt, valid & (gt < max_disp))
+                if self.sandwich.distill > 0:
+                    target = final[0].detach()
+                    teacher = (target, (target > 0) & (target < max_disp))
+        self.updating = True  # until the position moves past this step (see request_stop)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        return total / len(subnets), largest_epe

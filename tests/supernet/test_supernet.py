@@ -1,0 +1,197 @@
+"""The weight-sharing supernet: slices as documented, extract == active path, exact resume, deterministic scores."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import fadnet_nas
+import fadnet_nas.cli
+from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
+from fadnet_nas.model import build_model
+from fadnet_nas.supernet import Supernet, slice_tensor
+from fadnet_nas.supernet.__main__ import main as supernet_main
+from fadnet_nas.supernet.store import SupernetSettings, find_supernet, open_trained, train_supernet
+from fadnet_nas.supernet.training import Sandwich, SupernetTrainer
+from fadnet_nas.training import TrainConfig, load_schedule
+from fadnet_nas.training.schedule import scaled_schedule
+from fadnet_nas.training.trainer import weights_checksum
+
+BASE = fadnet_nas.variant("fadnet++")
+PAIRS = [(1, 1), (2, 1), (1, 3), (3, 2)]
+
+
+def _views(batch: int = 2, height: int = 64, width: int = 128) -> tuple[torch.Tensor, torch.Tensor]:
+    generator = torch.Generator().manual_seed(1)
+    return torch.randn(batch, 3, height, width, generator=generator), torch.randn(batch, 3, height, width, generator=generator)
+
+
+@pytest.fixture(scope="module")
+def supernet() -> Supernet:
+    torch.manual_seed(0)
+    net = Supernet(BASE, PAIRS)
+    with torch.no_grad():  # BN statistics and affine parameters away from their defaults
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.normal_(0, 0.1)
+                m.running_var.uniform_(0.5, 1.5)
+                m.weight.uniform_(0.5, 1.5)
+                m.bias.normal_(0, 0.1)
+    return net
+
+
+def test_the_supernet_is_the_widest_spec_and_its_state_dict_a_plain_checkpoint(supernet):
+    assert (supernet.spec.encoder_ratio, supernet.spec.decoder_ratio) == (3, 3)
+    assert supernet.largest == (3, 3) and supernet.smallest == (1, 1)
+    plain = build_model(supernet.spec)
+    plain.load_state_dict(supernet.state_dict(), strict=True)
+
+
+@pytest.mark.parametrize("pair", [(1, 1), (2, 1), (1, 3), (3, 2), (3, 3)])
+def test_an_extracted_subnet_reproduces_the_active_path_in_train_and_eval_mode(supernet, pair):
+    left, right = _views()
+    supernet.train()
+    active = supernet(left, right, ratios=pair)
+    extracted = supernet.extract(*pair)
+    assert extracted.spec.encoder_ratio == pair[0] and extracted.spec.decoder_ratio == pair[1]
+    standalone = extracted(left, right)
+    for ours, theirs in zip(active, standalone):
+        for a, b in zip(ours, theirs):
+            assert torch.equal(a, b)
+    supernet.eval()
+    extracted = supernet.extract(*pair).eval()
+    with torch.no_grad():
+        a, b = supernet(left, right, ratios=pair), extracted(left, right)
+    # eval mode runs the extracted model channels-last: another convolution algorithm, same numbers
+    assert (a - b).abs().max() <= 1e-4 * b.abs().max()
+    supernet.train()
+
+
+def test_slices_follow_the_documented_offsets_of_concatenated_inputs():
+    """Embed a standalone subnet into a NaN supernet at the design note's offsets: the active path must
+    reproduce it, so it reads no weight outside those offsets and every part from its own place."""
+    torch.manual_seed(3)
+    net = Supernet(BASE, [(1, 1), (3, 3)])
+    e, d = 2, 1
+    sub = build_model(BASE.replace(encoder_ratio=e, decoder_ratio=d)).train()
+    be, bd, be_max, bd_max = 2 * e, 2 * d, 6, 6
+    with torch.no_grad():
+        own = dict((*net.named_parameters(), *net.named_buffers()))
+        for t in own.values():
+            if t.is_floating_point():
+                t.fill_(math.nan)
+        for name, w in (*sub.named_parameters(), *sub.named_buffers()):
+            full = own[name]
+            if not w.is_floating_point():
+                full.copy_(w)
+                continue
+            if name.startswith("cunet.conv3_1.") and name.endswith("conv.weight") and w.dim() == 4 and w.shape[1] == be + 66:
+                # [redir: bE_max | corr: 66]; the subnet's redir at [0, bE), its correlation at [bE_max, bE_max + 66)
+                full[: w.shape[0], :be] = w[:, :be]
+                full[: w.shape[0], be_max : be_max + 66] = w[:, be:]
+                continue
+            if ".iconv" in name and name.endswith(".weight"):
+                level = int(name.split(".iconv")[1][0])
+                c = (16, 8, 4, 2, 1, 1)[5 - level] if level else 1
+                up, up_max = c * bd, c * bd_max
+                skip = 3 if level == 0 else w.shape[0] - up - 1
+                rows = [(0, 0, up), (up_max, up, 1), (up_max + 1, up + 1, skip)]
+                for start, src, length in rows:
+                    full[start : start + length, : w.shape[1]] = w[src : src + length]
+                continue
+            full[tuple(slice(0, n) for n in w.shape)] = w
+    left, right = _views()
+    active = net(left, right, ratios=(e, d))
+    reference = sub(left, right)
+    assert torch.isfinite(active[1][0]).all()
+    assert torch.allclose(active[1][0], reference[1][0], atol=1e-5)
+
+
+def test_slice_tensor_refuses_shapes_it_cannot_cut():
+    with pytest.raises(ValueError, match="cannot slice"):
+        slice_tensor(torch.zeros(4, 4), (5, 4))
+    full = torch.arange(10.0)
+    assert slice_tensor(full, (4,), {0: [(0, 2), (6, 2)]}).tolist() == [0, 1, 6, 7]
+
+
+def _tiny(tmp_path, steps=8, **changes) -> SupernetSettings:
+    return SupernetSettings(BASE, ((1, 1), (2, 1), (1, 2), (2, 2)), steps=steps, crop=(64, 128), train_samples=8,
+                            val_samples=2, calibration_batches=1, batch_size=2, **changes)
+
+
+def _trainer(settings: SupernetSettings, out) -> SupernetTrainer:
+    train = build_dataset(f"synthetic:{settings.train_samples}", "train", synthetic=SyntheticConfig(*settings.crop))
+    val = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(*settings.crop))
+    widest = Supernet(settings.base, settings.pairs).spec
+    config = TrainConfig(spec=widest, schedule=scaled_schedule(load_schedule("synthetic"), settings.steps), out_dir=out,
+                         batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2)
+    return SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
+
+
+def test_a_resumed_supernet_training_equals_an_uninterrupted_one(tmp_path):
+    settings = _tiny(tmp_path, steps=4, sandwich=Sandwich(random_subnets=1, distill=0.5))
+    whole = _trainer(settings, tmp_path / "whole")
+    whole.run()
+
+    stopped = _trainer(settings, tmp_path / "stopped")
+
+    def stop_after_round_two(trainer) -> None:
+        if trainer.position.round == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        stopped.run(on_epoch_end=stop_after_round_two)
+    resumed = _trainer(settings, tmp_path / "stopped")
+    resumed.resume()
+    assert resumed.position.round == 2
+    resumed.run()
+    assert weights_checksum(resumed.module) == weights_checksum(whole.module)
+    other = _trainer(SupernetSettings(**{**settings.__dict__, "sandwich": Sandwich(2)}), tmp_path / "stopped")
+    with pytest.raises(fadnet_nas.errors.TrainingError, match="not a checkpoint of this supernet"):
+        other.resume()
+
+
+def test_the_sandwich_draws_largest_smallest_and_distinct_random_subnets_by_position(tmp_path):
+    trainer = _trainer(_tiny(tmp_path, sandwich=Sandwich(random_subnets=2)), None)
+    draws = {tuple(trainer.subnets_at(0, 0, step)) for step in range(20)}
+    for draw in draws:
+        assert draw[:2] == ((2, 2), (1, 1)) and len(set(draw)) == 4 and set(draw[2:]) <= {(2, 1), (1, 2)}
+    assert trainer.subnets_at(1, 0, 3) == trainer.subnets_at(1, 0, 3)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("supernets")
+    settings = _tiny(root)
+    return train_supernet(settings, root, progress=False, report=False), settings, root
+
+
+def test_scores_are_deterministic_and_a_finished_supernet_is_found_again(trained):
+    supernet, settings, root = trained
+    assert (supernet.folder / "supernet.json").is_file() and (supernet.folder / "final.pth").is_file()
+    first = supernet.scorer()
+    scores = {pair: first.score_ratios(*pair) for pair in settings.pairs}
+    again = open_trained(supernet.folder).scorer()
+    assert all(math.isfinite(v) for v in scores.values())
+    assert {pair: again.score_ratios(*pair) for pair in settings.pairs} == scores
+    # a narrower request trained the same way reuses it; another training setting does not
+    assert find_supernet(SupernetSettings(**{**settings.__dict__, "pairs": ((1, 1), (2, 1))}), root).folder == supernet.folder
+    assert find_supernet(SupernetSettings(**{**settings.__dict__, "seed": 1}), root) is None
+    assert find_supernet(SupernetSettings(**{**settings.__dict__, "pairs": ((3, 1),)}), root) is None
+
+
+def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
+    args = ["--max-ratios", "2,1", "--space", "ratio-pairs", "--steps", "4", "--train-height", "64", "--train-width", "128",
+            "--batch-size", "2", "--root", str(tmp_path), "--no-progress", "--score", "fadnet-t"]
+    assert fadnet_nas.cli.run(supernet_main, args) == 0
+    out = capsys.readouterr().out
+    assert "fadnet-t" in out and "EPE" in out
+    folders = [p.parent for p in tmp_path.glob("*/supernet.json")]
+    assert len(folders) == 1
+    # run again: the finished supernet is opened, not trained again
+    assert fadnet_nas.cli.run(supernet_main, args) == 0
+    assert "round 1" not in capsys.readouterr().out
+    assert fadnet_nas.cli.run(supernet_main, [*args[:-1], "fadnet-s"]) == 2
+    assert "wider than the supernet" in capsys.readouterr().err
