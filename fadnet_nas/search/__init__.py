@@ -6,7 +6,8 @@ The parts, by role:
 - :mod:`.objective`     — one trial: sample (E, D), look the spec up in the cache, price it with the
   latency estimators of :mod:`fadnet_nas.cost.estimator`, train it;
 - :mod:`.study`         — storage (heartbeats, retries), sampler, the optimisation loop;
-- :mod:`.export`        — ``best.yaml``, the named Pareto variants and the Pareto plot;
+- :mod:`.export`        — ``best.yaml`` and the named Pareto variants;
+- :mod:`.plot`          — the Pareto plot: budget, constant guess and the variants' names drawn in;
 - :mod:`.fidelity`      — how well the proxy ranks candidates (Kendall's tau);
 - :mod:`.optuna_compat` — what the search needs beyond Optuna's trial API, behind public calls;
 - ``__main__``          — the command, ``python -m fadnet_nas.search``.

@@ -5,7 +5,8 @@
   fastest to most accurate (fewer if the front is smaller: the fastest is always ``-t``, the most
   accurate ``-++``), or with ``tiers`` one ``<prefix>-<T>ms.yaml`` per latency tier: the most
   accurate front point within T ms.
-- ``pareto.png`` — Optuna's matplotlib Pareto plot, infeasible trials marked.
+- ``pareto.png`` — the Pareto plot with the budget, the constant guess and the variants' names
+  (:mod:`.plot`).
 
 Each spec file starts with YAML comments naming the study, trial, EPE, latency and device
 (spec files reject unknown keys, so provenance stays in comments and the files stay loadable).
@@ -15,8 +16,6 @@ several trials (cache hits) count once.
 
 from __future__ import annotations
 
-import io
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,9 +24,10 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from ..errors import NoFeasibleCandidate
-from ..files import atomic_save, atomic_write_text
+from ..files import atomic_write_text
 from ..files.names import inside
 from ..spec import Spec, dumps_spec, spec_from_dict
+from .plot import plot_front
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
 
@@ -141,25 +141,6 @@ def fastest_message(study: optuna.Study) -> str:
             f"raise --budget-ms or search smaller ratios")
 
 
-def plot_front(study: optuna.Study, path: Path) -> None:
-    """Optuna's matplotlib Pareto plot (infeasible trials marked), written as PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ax = optuna.visualization.matplotlib.plot_pareto_front(
-            study, target_names=["EPE", "latency_ms"],
-            constraints_func=lambda t: [max(t.constraints.values())] if t.constraints else [0.0])
-    settings = study.user_attrs.get("settings", {})
-    ax.set_title(f"{study.study_name}: budget {settings.get('budget_ms', '?')} ms on {settings.get('device', '?')}")
-    buffer = io.BytesIO()
-    ax.figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
-    plt.close(ax.figure)
-    atomic_save(path, lambda f: f.write(buffer.getvalue()))
-
-
 def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,
                  plot: bool = True) -> ExportResult:
     """Write best.yaml, the named front and the plot under ``out``; raises if nothing is feasible."""
@@ -189,8 +170,8 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
             _write_spec(study, trial, path, name, f"Pareto variant {name}")
             result.variants.append((name, path, trial))
     if plot:
-        result.plot = out / "pareto.png"
-        plot_front(study, result.plot)
+        result.plot = inside(out, "pareto.png")
+        plot_front(study, result.plot, [(name, trial) for name, _, trial in result.variants])
     return result
 
 
