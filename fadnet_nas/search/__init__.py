@@ -6,7 +6,7 @@ The parts, by role:
 - :mod:`.objective`     — one trial: sample (E, D), look the spec up in the cache, price it with the
   latency estimators of :mod:`fadnet_nas.cost.estimator`, train it;
 - :mod:`.study`         — storage (heartbeats, retries), sampler, the optimisation loop;
-- :mod:`.export`        — ``best.yaml`` and the named Pareto variants;
+- :mod:`.export`        — ``best.yaml``, the named Pareto variants, their weights, ``variants.json``;
 - :mod:`.plot`          — the Pareto plot: budget, constant guess and the variants' names drawn in;
 - :mod:`.fidelity`      — how well the proxy ranks candidates (Kendall's tau);
 - :mod:`.optuna_compat` — what the search needs beyond Optuna's trial API, behind public calls;
@@ -15,12 +15,12 @@ The parts, by role:
 >>> # python -m fadnet_nas.search --budget-ms 66 --device agx
 """
 
-from .export import ExportResult, export_study
+from .export import ExportedSpec, ExportResult, export_study
 from .objective import SearchObjective
 from .proxy import ProxyConfig, proxy_epe
 from .study import SearchSettings, make_sampler, make_storage, run_search
 
 __all__ = [
-    "ExportResult", "ProxyConfig", "SearchObjective", "SearchSettings", "export_study", "make_sampler",
+    "ExportResult", "ExportedSpec", "ProxyConfig", "SearchObjective", "SearchSettings", "export_study", "make_sampler",
     "make_storage", "proxy_epe", "run_search",
 ]

@@ -1,10 +1,14 @@
-"""Export a finished study: ``best.yaml``, the feasible Pareto front as named specs, a plot.
+"""Export a finished study: ``best.yaml``, the feasible Pareto front as named specs, a manifest, a plot.
 
 - ``best.yaml`` — the most accurate feasible spec: a normal spec file (``train --spec`` takes it).
 - ``<prefix>-t.yaml, -s, -m, -++`` — four points of the feasible front spread evenly in latency,
   fastest to most accurate (fewer if the front is smaller: the fastest is always ``-t``, the most
   accurate ``-++``), or with ``tiers`` one ``<prefix>-<T>ms.yaml`` per latency tier: the most
   accurate front point within T ms.
+- ``<name>.pth`` beside each of those (``best.pth``) when the caller gives ``weights``: a
+  checkpoint :func:`fadnet_nas.load_checkpoint` reads, ``{"state_dict", "spec", "source"}``.
+- ``variants.json`` — the manifest of what was written (:func:`variants_manifest`), paths relative
+  to its folder; other commands read it.
 - ``pareto.png`` — the Pareto plot with the budget, the constant guess and the variants' names
   (:mod:`.plot`).
 
@@ -16,39 +20,56 @@ several trials (cache hits) count once.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import optuna
+import torch
 from optuna.trial import FrozenTrial, TrialState
 
 from ..errors import NoFeasibleCandidate
-from ..files import atomic_write_text
+from ..files import atomic_save, atomic_write_text
 from ..files.names import inside
 from ..spec import Spec, dumps_spec, spec_from_dict
 from .plot import plot_front
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
+MANIFEST_NAME = "variants.json"
+
+#: Weights for an exported spec: called with the spec as exported (its exported name), returns a state dict.
+WeightsFn = Callable[[Spec], Mapping[str, torch.Tensor]]
+
+
+@dataclass(frozen=True)
+class ExportedSpec:
+    """One spec file an export wrote: its name, its path, its trial, and its weights file if any."""
+
+    name: str
+    path: Path
+    trial: FrozenTrial
+    weights: Path | None = None
 
 
 @dataclass
 class ExportResult:
-    best: Path | None
-    variants: list[tuple[str, Path, FrozenTrial]] = field(default_factory=list)
+    best: ExportedSpec | None
+    variants: list[ExportedSpec] = field(default_factory=list)
     plot: Path | None = None
+    manifest: Path | None = None
     front: list[FrozenTrial] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
     def lines(self) -> list[str]:
         """What a command prints about the export: the front, then every file written."""
-        out = ["", "feasible Pareto front (fastest first):", front_table(self.front), *self.warnings]
-        out.append(f"\nwrote {self.best}")
-        for name, path, trial in self.variants:
-            out.append(f"wrote {path}  ({name}: trial #{trial.number}, EPE {trial.values[0]:.3f}, "
-                       f"{trial.values[1]:.1f} ms)")
-        if self.plot:
-            out.append(f"wrote {self.plot}")
+        out = ["", "feasible Pareto front (fastest first):", front_table(self.front), *self.warnings, ""]
+        for entry in ([self.best] if self.best else []) + self.variants:
+            t = entry.trial
+            out.append(f"wrote {entry.path}  ({entry.name}: trial #{t.number}, EPE {t.values[0]:.3f}, {t.values[1]:.1f} ms)")
+            if entry.weights:
+                out.append(f"wrote {entry.weights}  (weights of {entry.name})")
+        out.extend(f"wrote {path}" for path in (self.plot, self.manifest) if path)
         return out
 
     def to_dict(self) -> dict:
@@ -57,9 +78,15 @@ class ExportResult:
             return {"trial": t.number, "params": dict(t.params), "epe": t.values[0], "latency_ms": t.values[1],
                     "latency_source": t.user_attrs.get("latency_source"), "gmacs": t.user_attrs.get("gmacs"),
                     "params_m": t.user_attrs.get("params_m"), "content_hash": t.user_attrs.get("content_hash")}
-        return {"best": str(self.best) if self.best else None, "front": [point(t) for t in self.front],
-                "variants": [{"name": n, "path": str(p), **point(t)} for n, p, t in self.variants],
-                "plot": str(self.plot) if self.plot else None, "warnings": list(self.warnings)}
+        return {"best": _text(self.best and self.best.path), "best_weights": _text(self.best and self.best.weights),
+                "front": [point(t) for t in self.front],
+                "variants": [{"name": v.name, "path": str(v.path), "weights": _text(v.weights), **point(v.trial)}
+                             for v in self.variants],
+                "plot": _text(self.plot), "manifest": _text(self.manifest), "warnings": list(self.warnings)}
+
+
+def _text(path: Path | None) -> str | None:
+    return str(path) if path else None
 
 
 def feasible(trial: FrozenTrial) -> bool:
@@ -120,10 +147,6 @@ def _provenance(study: optuna.Study, trial: FrozenTrial, role: str) -> str:
     return "".join(f"# {line}\n" for line in lines)
 
 
-def _write_spec(study: optuna.Study, trial: FrozenTrial, path: Path, name: str, role: str) -> None:
-    atomic_write_text(path, _provenance(study, trial, role) + dumps_spec(spec_of(trial, name)))
-
-
 def fastest_message(study: optuna.Study) -> str:
     """The 'no candidate meets the budget' message, with the fastest candidate's latency."""
     settings = study.user_attrs.get("settings", {})
@@ -141,37 +164,78 @@ def fastest_message(study: optuna.Study) -> str:
             f"raise --budget-ms or search smaller ratios")
 
 
+def _choose(front: Sequence[FrozenTrial], prefix: str, tiers: Sequence[float] | None,
+            warnings: list[str]) -> list[tuple[str, FrozenTrial, str]]:
+    """The named variants to export: (name, trial, role for the file's header), fastest first."""
+    if not tiers:
+        chosen = _spread(front, len(DEFAULT_SUFFIXES))
+        return [(f"{prefix}-{s}", t, f"Pareto variant {prefix}-{s}") for s, t in zip(_suffixes(len(chosen)), chosen)]
+    variants = []
+    for tier in sorted(tiers):
+        within = [t for t in front if t.values[1] <= tier]
+        if not within:
+            warnings.append(f"warning: tier {tier:g} ms: no feasible candidate is that fast; no file written")
+            continue
+        variants.append((f"{prefix}-{tier:g}ms", min(within, key=lambda t: t.values[0]), f"Latency tier {tier:g} ms"))
+    return variants
+
+
+def _export_one(study: optuna.Study, out: Path, file_stem: str, name: str, trial: FrozenTrial, role: str,
+                weights: WeightsFn | None, weights_source: str | None) -> ExportedSpec:
+    """Write ``<file_stem>.yaml`` and, with ``weights``, ``<file_stem>.pth`` under ``out``."""
+    spec = spec_of(trial, name)
+    path = inside(out, f"{file_stem}.yaml")
+    atomic_write_text(path, _provenance(study, trial, role) + dumps_spec(spec))
+    if weights is None:
+        return ExportedSpec(name, path, trial)
+    weights_path = inside(out, f"{file_stem}.pth")
+    # save_checkpoint's payload ({state_dict, spec, **extra}), so load_checkpoint reads it like any checkpoint
+    payload = {"state_dict": dict(weights(spec)), "spec": spec.to_dict(), "source": weights_source}
+    atomic_save(weights_path, lambda f: torch.save(payload, f))
+    return ExportedSpec(name, path, trial, weights_path)
+
+
+def variants_manifest(study: optuna.Study, result: ExportResult, folder: Path) -> dict:
+    """``variants.json``: what an export wrote, file names relative to ``folder`` (the manifest's own)."""
+    def entry(e: ExportedSpec) -> dict:
+        return {"name": e.name, "spec": e.path.relative_to(folder).as_posix(),
+                "weights": e.weights.relative_to(folder).as_posix() if e.weights else None,
+                "trial": e.trial.number, "epe": e.trial.values[0], "latency_ms": e.trial.values[1]}
+
+    def ratios(e: ExportedSpec) -> dict:
+        spec = e.trial.user_attrs.get("spec", {})
+        return {"encoder_ratio": spec.get("encoder_ratio"), "decoder_ratio": spec.get("decoder_ratio")}
+
+    return {"study": study.study_name, "storage_hint": None, "best": entry(result.best) if result.best else None,
+            "variants": [{**entry(v), **ratios(v)} for v in result.variants]}
+
+
 def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,
-                 plot: bool = True) -> ExportResult:
-    """Write best.yaml, the named front and the plot under ``out``; raises if nothing is feasible."""
+                 plot: bool = True, *, weights: WeightsFn | None = None,
+                 weights_source: str | None = None) -> ExportResult:
+    """Write best.yaml, the named front, variants.json and the plot under ``out``; raises if nothing is feasible.
+
+    ``weights``: called with each exported spec, returns its state dict, written as ``<name>.pth`` with
+    ``weights_source`` (a short string saying where the weights came from) in the payload.
+
+    >>> export_study(study, "exports", "agx-66ms")  # doctest: +SKIP
+    """
     out = Path(out)
     front = pareto_front(study)
     if not front:
         raise NoFeasibleCandidate(f"{fastest_message(study)}; no best.yaml written")
-    result = ExportResult(best=inside(out, "best.yaml"), front=front)
+    result = ExportResult(best=None, front=front)
     best = min(front, key=lambda t: (t.values[0], t.values[1]))
-    _write_spec(study, best, result.best, f"{prefix}-best", "Most accurate feasible spec")
-    if tiers:
-        for tier in sorted(tiers):
-            within = [t for t in front if t.values[1] <= tier]
-            if not within:
-                result.warnings.append(f"warning: tier {tier:g} ms: no feasible candidate is that fast; no file written")
-                continue
-            trial = min(within, key=lambda t: t.values[0])
-            name = f"{prefix}-{tier:g}ms"
-            path = inside(out, f"{name}.yaml")
-            _write_spec(study, trial, path, name, f"Latency tier {tier:g} ms")
-            result.variants.append((name, path, trial))
-    else:
-        chosen = _spread(front, len(DEFAULT_SUFFIXES))
-        for suffix, trial in zip(_suffixes(len(chosen)), chosen):
-            name = f"{prefix}-{suffix}"
-            path = inside(out, f"{name}.yaml")
-            _write_spec(study, trial, path, name, f"Pareto variant {name}")
-            result.variants.append((name, path, trial))
+    result.best = _export_one(study, out, "best", f"{prefix}-best", best, "Most accurate feasible spec",
+                              weights, weights_source)
+    for name, trial, role in _choose(front, prefix, tiers, result.warnings):
+        result.variants.append(_export_one(study, out, name, name, trial, role, weights, weights_source))
     if plot:
         result.plot = inside(out, "pareto.png")
-        plot_front(study, result.plot, [(name, trial) for name, _, trial in result.variants])
+        plot_front(study, result.plot, [(v.name, v.trial) for v in result.variants])
+    result.manifest = inside(out, MANIFEST_NAME)
+    manifest = variants_manifest(study, result, result.manifest.parent)
+    atomic_write_text(result.manifest, json.dumps(manifest, indent=2) + "\n")
     return result
 
 

@@ -1,12 +1,17 @@
-"""Exporting a study built here: the plot's labels."""
+"""Exporting a study built here: the plot's labels, the weights, the manifest."""
 
 from __future__ import annotations
+
+import json
 
 import matplotlib
 import matplotlib.pyplot as plt
 import optuna
+import pytest
+import torch
 
 import fadnet_nas
+from fadnet_nas.errors import NoFeasibleCandidate
 from fadnet_nas.search import export_study
 from fadnet_nas.search import plot as plot_module
 from fadnet_nas.search.objective import CONSTRAINT_KEY
@@ -89,3 +94,70 @@ def test_export_plots_the_exported_names(tmp_path, monkeypatch):
     result = export_study(_study(proxy_constant_epe=9.0), tmp_path, "agx-46ms")
     assert drawn == [["agx-46ms-++", "agx-46ms-m", "agx-46ms-t"]]
     assert result.plot == tmp_path / "pareto.png" and result.plot.stat().st_size > 1000
+
+
+# ---- weights beside the specs ---------------------------------------------------------------------
+
+def test_weights_are_written_beside_each_spec_and_load_into_its_model(tmp_path):
+    asked = []
+
+    def weights(spec: fadnet_nas.Spec) -> dict[str, torch.Tensor]:
+        asked.append(spec.name)
+        torch.manual_seed(len(asked))
+        return fadnet_nas.build_model(spec).state_dict()
+
+    result = export_study(_study(), tmp_path, "agx-46ms", plot=False, weights=weights, weights_source="supernet abc123")
+    assert asked == ["agx-46ms-best", "agx-46ms-t", "agx-46ms-m", "agx-46ms-++"]
+    assert result.best.weights == tmp_path / "best.pth"
+    assert [v.weights.name for v in result.variants] == ["agx-46ms-t.pth", "agx-46ms-m.pth", "agx-46ms-++.pth"]
+    for entry in [result.best, *result.variants]:
+        spec = fadnet_nas.load_spec(entry.path)
+        payload = torch.load(entry.weights, weights_only=True)
+        assert set(payload) == {"state_dict", "spec", "source"}
+        assert payload["source"] == "supernet abc123" and payload["spec"] == spec.to_dict()
+        fadnet_nas.load_checkpoint(fadnet_nas.build_model(spec), entry.weights)  # raises on any mismatch
+    text = "\n".join(result.lines())
+    assert f"wrote {tmp_path / 'best.pth'}" in text and f"wrote {tmp_path / 'agx-46ms-t.pth'}" in text
+    data = result.to_dict()
+    assert data["best_weights"] == str(tmp_path / "best.pth")
+    assert [v["weights"] for v in data["variants"]] == [str(v.weights) for v in result.variants]
+
+
+def test_no_weights_means_no_pth_files(tmp_path):
+    result = export_study(_study(), tmp_path, "x", plot=False)
+    assert not list(tmp_path.glob("*.pth")) and result.best.weights is None
+    assert result.to_dict()["best_weights"] is None and all(v["weights"] is None for v in result.to_dict()["variants"])
+
+
+# ---- variants.json ----------------------------------------------------------------------------------
+
+def test_the_manifest_lists_best_and_variants_relative_to_its_folder(tmp_path):
+    out = tmp_path / "exports"
+    result = export_study(_study(), out, "agx-46ms", weights=lambda spec: {"w": torch.zeros(1)}, weights_source="t")
+    assert result.manifest == out / "variants.json"
+    manifest = json.loads(result.manifest.read_text())
+    assert manifest == {
+        "study": "s", "storage_hint": None,
+        "best": {"name": "agx-46ms-best", "spec": "best.yaml", "weights": "best.pth", "trial": 3, "epe": 3.5,
+                 "latency_ms": 45.0},
+        "variants": [
+            {"name": f"agx-46ms-{s}", "spec": f"agx-46ms-{s}.yaml", "weights": f"agx-46ms-{s}.pth", "trial": n,
+             "epe": epe, "latency_ms": ms, "encoder_ratio": e, "decoder_ratio": d}
+            for s, n, epe, ms, e, d in [("t", 0, 5.0, 39.3, 1, 1), ("m", 1, 4.0, 43.5, 2, 1), ("++", 3, 3.5, 45.0, 1, 2)]],
+    }
+    for entry in [manifest["best"], *manifest["variants"]]:  # every file it names is there, beside it
+        assert (out / entry["spec"]).is_file() and (out / entry["weights"]).is_file()
+    assert f"wrote {result.manifest}" in result.lines() and result.to_dict()["manifest"] == str(result.manifest)
+
+
+def test_the_manifest_says_null_without_weights(tmp_path):
+    export_study(_study(), tmp_path, "x", plot=False)
+    manifest = json.loads((tmp_path / "variants.json").read_text())
+    assert manifest["best"]["weights"] is None and all(v["weights"] is None for v in manifest["variants"])
+
+
+def test_nothing_feasible_writes_no_manifest(tmp_path):
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    with pytest.raises(NoFeasibleCandidate):
+        export_study(study, tmp_path, "x")
+    assert not (tmp_path / "variants.json").exists()
