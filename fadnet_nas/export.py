@@ -42,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prefix = safe_name(args.names or default, "--names")
     output_folder(args.out)
     report = cli.Reporter(args.json)
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers)))
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage)))
     return EXIT_OK
 
 

@@ -149,7 +149,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
                                 log=report.say)
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers)))
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage)))
     return EXIT_OK
 
 

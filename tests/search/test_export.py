@@ -1,8 +1,9 @@
-"""Exporting a study built here: the plot's labels, the weights, the manifest."""
+"""Exporting a study built here: the plot's labels, the trials' names, the weights, the manifest."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import matplotlib
 import matplotlib.pyplot as plt
@@ -14,6 +15,7 @@ import fadnet_nas
 from fadnet_nas.errors import NoFeasibleCandidate
 from fadnet_nas.search import export_study
 from fadnet_nas.search import plot as plot_module
+from fadnet_nas.search.export import ExportedSpec, name_trials
 from fadnet_nas.search.objective import CONSTRAINT_KEY
 from fadnet_nas.search.plot import pareto_axes
 
@@ -94,6 +96,56 @@ def test_export_plots_the_exported_names(tmp_path, monkeypatch):
     result = export_study(_study(proxy_constant_epe=9.0), tmp_path, "agx-46ms")
     assert drawn == [["agx-46ms-++", "agx-46ms-m", "agx-46ms-t"]]
     assert result.plot == tmp_path / "pareto.png" and result.plot.stat().st_size > 1000
+
+
+# ---- the names in the study --------------------------------------------------------------------------
+
+def test_exported_trials_carry_their_names_and_a_reexport_replaces_them(tmp_path):
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    storage = optuna.storages.RDBStorage(url)
+    _study(storage)
+    study = optuna.load_study(study_name="s", storage=url)  # as the commands open it: Optuna caches the trials
+    export_study(study, tmp_path / "out", "agx-46ms", plot=False, storage=storage)
+    expected = {0: "agx-46ms-t", 1: "agx-46ms-m", 3: "agx-46ms-++"}
+    for reader in (study, optuna.load_study(study_name="s", storage=url)):
+        assert {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs} == expected
+        assert reader.trials[0].user_attrs["variant_file"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
+        assert reader.user_attrs["exported_variants"] == {"agx-46ms-t": 0, "agx-46ms-m": 1, "agx-46ms-++": 3}
+
+    # tier 40 picks trial 0, tier 46 trial 3: trial 1 is no longer exported
+    export_study(study, tmp_path / "out", "x", tiers=[40, 46], plot=False, storage=storage)
+    expected = {0: "x-40ms", 3: "x-46ms"}
+    for reader in (study, optuna.load_study(study_name="s", storage=url)):
+        named = {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs}
+        assert named == expected
+        assert "variant_file" not in reader.trials[1].user_attrs  # removed, not left stale
+        assert reader.user_attrs["exported_variants"] == {"x-40ms": 0, "x-46ms": 3}
+
+
+def test_a_trial_exported_twice_carries_both_names(tmp_path):
+    storage = optuna.storages.InMemoryStorage()
+    study = _study(storage)
+    result = export_study(study, tmp_path, "x", tiers=[45, 46], plot=False, storage=storage)
+    assert [(v.name, v.trial.number) for v in result.variants] == [("x-45ms", 3), ("x-46ms", 3)]
+    assert study.trials[3].user_attrs["variant"] == "x-45ms, x-46ms"
+
+
+def test_without_storage_only_the_study_attribute_is_written(tmp_path):
+    study = _study()
+    export_study(study, tmp_path, "x", plot=False)
+    assert study.user_attrs["exported_variants"] == {"x-t": 0, "x-m": 1, "x-++": 3}
+    assert not any("variant" in t.user_attrs for t in study.trials)
+
+
+def test_name_trials_with_no_variants_clears_every_name():
+    storage = optuna.storages.InMemoryStorage()
+    study = _study(storage)
+    trial = study.trials[0]
+    name_trials(study, [ExportedSpec("x-t", Path("x-t.yaml"), trial)], storage)
+    assert study.trials[0].user_attrs["variant"] == "x-t"
+    name_trials(study, [], storage)
+    assert not any("variant" in t.user_attrs or "variant_file" in t.user_attrs for t in study.trials)
+    assert study.user_attrs["exported_variants"] == {}
 
 
 # ---- weights beside the specs ---------------------------------------------------------------------
