@@ -1,0 +1,215 @@
+"""Exporting a study built here: the plot's labels, the trials' names, the weights, the manifest."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+import matplotlib.pyplot as plt
+import optuna
+import pytest
+import torch
+
+import fadnet_nas
+from fadnet_nas.errors import NoFeasibleCandidate
+from fadnet_nas.search import export_study
+from fadnet_nas.search import plot as plot_module
+from fadnet_nas.search.export import ExportedSpec, name_trials
+from fadnet_nas.search.objective import CONSTRAINT_KEY
+from fadnet_nas.search.plot import pareto_axes
+
+matplotlib.use("Agg")
+
+BUDGET_MS = 46.0
+# (E, D, EPE, latency ms): a front of three feasible points, one dominated, one over the budget
+POINTS = [(1, 1, 5.0, 39.3), (2, 1, 4.0, 43.5), (3, 3, 6.0, 44.0), (1, 2, 3.5, 45.0), (2, 2, 3.0, 47.7)]
+
+
+def _study(storage: optuna.storages.BaseStorage | str | None = None, **study_attrs) -> optuna.Study:
+    study = optuna.create_study(storage=storage, study_name="s", directions=["minimize", "minimize"])
+    study.set_user_attr("settings", {"budget_ms": BUDGET_MS, "device": "agx", "proxy": {"steps": 1}})
+    for key, value in study_attrs.items():
+        study.set_user_attr(key, value)
+    base = fadnet_nas.variant("fadnet-t")
+    for e, d, epe, latency in POINTS:
+        spec = base.replace(name=f"cand-{e}-{d}", encoder_ratio=e, decoder_ratio=d)
+        study.add_trial(optuna.trial.create_trial(
+            values=[epe, latency], constraints={CONSTRAINT_KEY: latency - BUDGET_MS},
+            user_attrs={"spec": spec.to_dict(), "content_hash": f"h{e}{d}", "latency_ms": latency,
+                        "latency_source": "predicted", "device": "agx", "resolution": "576x960",
+                        "gmacs": 1.0, "params_m": 0.5}))
+    return study
+
+
+def _legend(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+# ---- pareto.png ---------------------------------------------------------------------------------
+
+def test_plot_draws_the_budget_the_constant_guess_and_the_variant_names():
+    study = _study(accuracy_floor_epe=4.5, proxy_constant_epe=9.0)
+    trials = study.trials
+    ax = pareto_axes(study, [("agx-46ms-t", trials[0]), ("agx-46ms-++", trials[3]), ("agx-46ms-45ms", trials[3])])
+    try:
+        assert sorted(t.get_text() for t in ax.texts) == ["agx-46ms-++, agx-46ms-45ms", "agx-46ms-t"]
+        labels = _legend(ax)
+        assert "budget 46 ms" in labels and "constant guess" in labels
+        assert any("Infeasible" in label for label in labels)  # Optuna's own marking stays
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        assert ax.get_xlabel() == "EPE" and ax.get_ylabel() == "latency_ms"  # so the budget is horizontal
+        assert list(lines["budget 46 ms"].get_ydata()) == [BUDGET_MS] * 2
+        assert list(lines["constant guess"].get_xdata()) == [4.5] * 2  # accuracy_floor_epe wins
+        label = next(t for t in ax.texts if t.get_text() == "agx-46ms-t")
+        assert tuple(label.xy) == (5.0, 39.3)  # beside its point: (EPE, latency)
+    finally:
+        plt.close(ax.figure)
+
+
+def test_plot_leaves_out_the_lines_the_study_has_no_number_for():
+    study = _study(proxy_constant_epe=9.0)
+    ax = pareto_axes(study)
+    try:
+        assert [line.get_xdata()[0] for line in ax.get_lines() if line.get_label() == "constant guess"] == [9.0]
+    finally:
+        plt.close(ax.figure)
+    study = _study()
+    study.set_user_attr("settings", {})
+    ax = pareto_axes(study)
+    try:
+        labels = _legend(ax)
+        assert not any("budget" in label or "constant" in label for label in labels) and not ax.texts
+    finally:
+        plt.close(ax.figure)
+
+
+def test_export_plots_the_exported_names(tmp_path, monkeypatch):
+    drawn = []
+
+    def spy(study, variants=()):
+        ax = pareto_axes(study, variants)
+        drawn.append(sorted(t.get_text() for t in ax.texts))
+        return ax
+
+    monkeypatch.setattr(plot_module, "pareto_axes", spy)
+    result = export_study(_study(proxy_constant_epe=9.0), tmp_path, "agx-46ms")
+    assert drawn == [["agx-46ms-++", "agx-46ms-m", "agx-46ms-t"]]
+    assert result.plot == tmp_path / "pareto.png" and result.plot.stat().st_size > 1000
+
+
+# ---- the names in the study --------------------------------------------------------------------------
+
+def test_exported_trials_carry_their_names_and_a_reexport_replaces_them(tmp_path):
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    storage = optuna.storages.RDBStorage(url)
+    _study(storage)
+    study = optuna.load_study(study_name="s", storage=url)  # as the commands open it: Optuna caches the trials
+    export_study(study, tmp_path / "out", "agx-46ms", plot=False, storage=storage)
+    expected = {0: "agx-46ms-t", 1: "agx-46ms-m", 3: "agx-46ms-++"}
+    for reader in (study, optuna.load_study(study_name="s", storage=url)):
+        assert {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs} == expected
+        assert reader.trials[0].user_attrs["variant_file"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
+        assert reader.user_attrs["exported_variants"] == {"agx-46ms-t": 0, "agx-46ms-m": 1, "agx-46ms-++": 3}
+
+    # tier 40 picks trial 0, tier 46 trial 3: trial 1 is no longer exported
+    export_study(study, tmp_path / "out", "x", tiers=[40, 46], plot=False, storage=storage)
+    expected = {0: "x-40ms", 3: "x-46ms"}
+    for reader in (study, optuna.load_study(study_name="s", storage=url)):
+        named = {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs}
+        assert named == expected
+        assert "variant_file" not in reader.trials[1].user_attrs  # removed, not left stale
+        assert reader.user_attrs["exported_variants"] == {"x-40ms": 0, "x-46ms": 3}
+
+
+def test_a_trial_exported_twice_carries_both_names(tmp_path):
+    storage = optuna.storages.InMemoryStorage()
+    study = _study(storage)
+    result = export_study(study, tmp_path, "x", tiers=[45, 46], plot=False, storage=storage)
+    assert [(v.name, v.trial.number) for v in result.variants] == [("x-45ms", 3), ("x-46ms", 3)]
+    assert study.trials[3].user_attrs["variant"] == "x-45ms, x-46ms"
+
+
+def test_without_storage_only_the_study_attribute_is_written(tmp_path):
+    study = _study()
+    export_study(study, tmp_path, "x", plot=False)
+    assert study.user_attrs["exported_variants"] == {"x-t": 0, "x-m": 1, "x-++": 3}
+    assert not any("variant" in t.user_attrs for t in study.trials)
+
+
+def test_name_trials_with_no_variants_clears_every_name():
+    storage = optuna.storages.InMemoryStorage()
+    study = _study(storage)
+    trial = study.trials[0]
+    name_trials(study, [ExportedSpec("x-t", Path("x-t.yaml"), trial)], storage)
+    assert study.trials[0].user_attrs["variant"] == "x-t"
+    name_trials(study, [], storage)
+    assert not any("variant" in t.user_attrs or "variant_file" in t.user_attrs for t in study.trials)
+    assert study.user_attrs["exported_variants"] == {}
+
+
+# ---- weights beside the specs ---------------------------------------------------------------------
+
+def test_weights_are_written_beside_each_spec_and_load_into_its_model(tmp_path):
+    asked = []
+
+    def weights(spec: fadnet_nas.Spec) -> dict[str, torch.Tensor]:
+        asked.append(spec.name)
+        torch.manual_seed(len(asked))
+        return fadnet_nas.build_model(spec).state_dict()
+
+    result = export_study(_study(), tmp_path, "agx-46ms", plot=False, weights=weights, weights_source="supernet abc123")
+    assert asked == ["agx-46ms-best", "agx-46ms-t", "agx-46ms-m", "agx-46ms-++"]
+    assert result.best.weights == tmp_path / "best.pth"
+    assert [v.weights.name for v in result.variants] == ["agx-46ms-t.pth", "agx-46ms-m.pth", "agx-46ms-++.pth"]
+    for entry in [result.best, *result.variants]:
+        spec = fadnet_nas.load_spec(entry.path)
+        payload = torch.load(entry.weights, weights_only=True)
+        assert set(payload) == {"state_dict", "spec", "source"}
+        assert payload["source"] == "supernet abc123" and payload["spec"] == spec.to_dict()
+        fadnet_nas.load_checkpoint(fadnet_nas.build_model(spec), entry.weights)  # raises on any mismatch
+    text = "\n".join(result.lines())
+    assert f"wrote {tmp_path / 'best.pth'}" in text and f"wrote {tmp_path / 'agx-46ms-t.pth'}" in text
+    data = result.to_dict()
+    assert data["best_weights"] == str(tmp_path / "best.pth")
+    assert [v["weights"] for v in data["variants"]] == [str(v.weights) for v in result.variants]
+
+
+def test_no_weights_means_no_pth_files(tmp_path):
+    result = export_study(_study(), tmp_path, "x", plot=False)
+    assert not list(tmp_path.glob("*.pth")) and result.best.weights is None
+    assert result.to_dict()["best_weights"] is None and all(v["weights"] is None for v in result.to_dict()["variants"])
+
+
+# ---- variants.json ----------------------------------------------------------------------------------
+
+def test_the_manifest_lists_best_and_variants_relative_to_its_folder(tmp_path):
+    out = tmp_path / "exports"
+    result = export_study(_study(), out, "agx-46ms", weights=lambda spec: {"w": torch.zeros(1)}, weights_source="t")
+    assert result.manifest == out / "variants.json"
+    manifest = json.loads(result.manifest.read_text())
+    assert manifest == {
+        "study": "s", "storage_hint": None,
+        "best": {"name": "agx-46ms-best", "spec": "best.yaml", "weights": "best.pth", "trial": 3, "epe": 3.5,
+                 "latency_ms": 45.0},
+        "variants": [
+            {"name": f"agx-46ms-{s}", "spec": f"agx-46ms-{s}.yaml", "weights": f"agx-46ms-{s}.pth", "trial": n,
+             "epe": epe, "latency_ms": ms, "encoder_ratio": e, "decoder_ratio": d}
+            for s, n, epe, ms, e, d in [("t", 0, 5.0, 39.3, 1, 1), ("m", 1, 4.0, 43.5, 2, 1), ("++", 3, 3.5, 45.0, 1, 2)]],
+    }
+    for entry in [manifest["best"], *manifest["variants"]]:  # every file it names is there, beside it
+        assert (out / entry["spec"]).is_file() and (out / entry["weights"]).is_file()
+    assert f"wrote {result.manifest}" in result.lines() and result.to_dict()["manifest"] == str(result.manifest)
+
+
+def test_the_manifest_says_null_without_weights(tmp_path):
+    export_study(_study(), tmp_path, "x", plot=False)
+    manifest = json.loads((tmp_path / "variants.json").read_text())
+    assert manifest["best"]["weights"] is None and all(v["weights"] is None for v in manifest["variants"])
+
+
+def test_nothing_feasible_writes_no_manifest(tmp_path):
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    with pytest.raises(NoFeasibleCandidate):
+        export_study(study, tmp_path, "x")
+    assert not (tmp_path / "variants.json").exists()
