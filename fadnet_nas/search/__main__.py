@@ -12,17 +12,21 @@ import argparse
 import logging
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import optuna
 
 from .. import cli
-from ..cost import resolve_device
+from ..cost import Target, resolve_device
 from ..data import build_dataset
 from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
-from ..spec import check_size, load_space, load_spec
+from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
+from ..supernet.store import SupernetSettings
+from ..supernet.training import Sandwich
+from .accuracy import ProxyAccuracy, SupernetAccuracy, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
 from .export import export_report, export_study
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
@@ -38,8 +42,10 @@ from .study import (
     run_search,
 )
 
-DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # about 12 min on 2 CPU cores at --device agx (README)
+DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # the TPE default (proxy training: 12 min on 2 cores)
 QUICK = dict(trials=4, proxy_steps=4, train_samples=4, val_samples=2)
+#: --quick's supernet: a smoke test of the whole path in seconds
+QUICK_SUPERNET = dict(steps=4, crop=(64, 128), train_samples=4, val_samples=2, calibration_batches=1, batch_size=2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,9 +67,28 @@ def build_parser() -> argparse.ArgumentParser:
                         f"--quick {QUICK['trials']})")
     p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop starting trials after S seconds")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (the proxy training always uses seed 0)")
-    p.add_argument("--sampler", choices=SAMPLERS, default="tpe",
-                   help="tpe: multivariate TPE with constant liar (small integer space, few expensive trials); "
-                        "random; grid (exhaustive); nsga2 (population 8)")
+    p.add_argument("--sampler", choices=("auto", *SAMPLERS), default="auto",
+                   help="auto (default): with the supernet, every pair that could meet the budget is scored (a grid over "
+                        "the feasible pairs, fastest first: a score costs seconds), then tpe for any further --trials; "
+                        "with the proxy, tpe. tpe: multivariate TPE with constant liar (few expensive trials); random; "
+                        "grid (every point of the space); nsga2 (population 8)")
+    p.add_argument("--accuracy", default="supernet", metavar="supernet|supernet:PATH|proxy",
+                   help="how candidates are scored: supernet (default): slices of one weight-sharing supernet, BN "
+                        "recalibrated, seconds each; a matching trained one under --supernet-root is reused, else one "
+                        "is trained first; supernet:PATH: that trained supernet folder; proxy: train every candidate "
+                        "from scratch for --proxy-steps (minutes each)")
+    p.add_argument("--supernet-root", default=None, metavar="DIR",
+                   help="where trained supernets are kept and looked for (default: <--out>/supernets)")
+    p.add_argument("--supernet-steps", type=int, default=SupernetSettings.steps,
+                   help=f"training steps of a new supernet, the four-round schedule scaled to them (default "
+                        f"{SupernetSettings.steps})")
+    p.add_argument("--supernet-random", type=int, default=Sandwich.random_subnets,
+                   help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
+    p.add_argument("--supernet-distill", type=float, default=Sandwich.distill,
+                   help="weight of in-place distillation from the largest subnet (default 0: off)")
+    p.add_argument("--supernet-max", default=None, metavar="E,D",
+                   help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
+    p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
     p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna RDB storage URL (SQLite, PostgreSQL ...)")
     p.add_argument("--study-name", default=None, help="study to create or resume; default: derived from space, "
                                                       "device, budget and resolution")
@@ -102,10 +127,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = load_spec(space.base)
     target = resolve_device(args.device)
     label = target.label
-    trials = args.trials or (QUICK["trials"] if args.quick else DEFAULT_TRIALS)
+    kind, supernet_path = parse_accuracy(args.accuracy)
+    sampler = args.sampler
+    feasible_grid = sampler == "auto" and kind == "supernet"
+    if sampler == "auto":
+        sampler = "tpe"
+    grid_points = math.prod(len(d.values()) for d in space.params.values())
+    trials = args.trials or (QUICK["trials"] if args.quick else grid_points if sampler == "grid" else DEFAULT_TRIALS)
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
-    if trials < 1 or steps < 1:
-        raise UsageError("--trials and --proxy-steps must be >= 1")
+    if trials < 1 or steps < 1 or args.supernet_steps < 1:
+        raise UsageError("--trials, --proxy-steps and --supernet-steps must be >= 1")
     try:  # a bad --proxy-data fails here, in one line, before the study opens
         build_dataset(args.proxy_data, "train")
     except DataError as exc:
@@ -116,25 +147,36 @@ def main(argv: Sequence[str] | None = None) -> int:
                         **({k: QUICK[k] for k in ("train_samples", "val_samples")} if args.quick else {}))
     resolution = f"{args.height}x{args.width}"
     short = label.split(":", 1)[-1]
-    name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}"
-                                        + ("-quick" if args.quick else ""))
     prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "--names")
-    settings = SearchSettings(args.budget_ms, label, resolution, space.name,
-                              {"steps": proxy.steps, "crop": list(proxy.crop), "batch_size": proxy.batch_size,
-                               "train_samples": proxy.train_samples, "val_samples": proxy.val_samples,
-                               "data": proxy.data}, args.prune_factor)
     output_folder(args.out)  # before any trial runs: a file in its place or a read-only folder fails now
-    constant = constant_epe(proxy, base.max_disp)
+    report = cli.Reporter(args.json)
+    if kind == "supernet":
+        accuracy, covered = _supernet(args, space, base, target, report.say)
+        constant = accuracy.constant_epe()
+        tag = f"-sn{accuracy.trained.content_hash[:8]}"
+    else:
+        accuracy = ProxyAccuracy(proxy)
+        constant = constant_epe(proxy, base.max_disp)
+        tag = ""
+    name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}{tag}"
+                                        + ("-quick" if args.quick else ""))
+    settings = SearchSettings(args.budget_ms, label, resolution, space.name, accuracy.settings(), args.prune_factor)
     if not math.isfinite(constant):
         raise UsageError(f"--proxy-data {args.proxy_data}: a constant guess scores EPE {constant} on its validation "
                          "frames: they have no valid ground truth to score candidates on")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
-    study, created = open_study(storage, name, make_sampler(args.sampler, args.seed, space), settings)
+    study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
     if "proxy_constant_epe" not in study.user_attrs:
         study.set_user_attr("proxy_constant_epe", constant)
-    report = cli.Reporter(args.json)
-    if created and args.sampler != "grid" and not args.no_published:
+        study.set_user_attr("accuracy_floor_epe", constant)
+        study.set_user_attr("accuracy_source", accuracy.source)
+    if feasible_grid:
+        trials = args.trials or (min(QUICK["trials"], len(covered)) if args.quick else len(covered))
+        queued = _enqueue_pairs(study, covered[:trials])
+        if queued:
+            report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
+    elif created and sampler != "grid" and not args.no_published:
         queued = enqueue_published(study, space, base)
         if queued:
             report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
@@ -142,15 +184,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     if retried:
         report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
-    report.say(f"study {name!r} in {args.storage}: {trials} trials, budget {args.budget_ms:g} ms on {label} at "
-               f"{resolution}, proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch "
-               f"{proxy.batch_size} (a constant guess scores EPE {study.user_attrs['proxy_constant_epe']:.3f})")
+    scored_by = (f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else
+                 f"proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size}")
+    report.say(f"study {name!r} in {args.storage}: {trials} trials ({sampler}), budget {args.budget_ms:g} ms on {label} "
+               f"at {resolution}, scored by the {scored_by} (a constant guess scores EPE "
+               f"{study.user_attrs['proxy_constant_epe']:.3f})")
     objective = SearchObjective(space, base, args.budget_ms, target, args.height, args.width, proxy, storage,
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
-                                log=report.say)
+                                log=report.say, accuracy=accuracy)
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage)))
+    weights = accuracy.weights if kind == "supernet" else None
+    source = f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else None
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
+                                                     weights=weights, weights_source=source)))
     return EXIT_OK
+
+
+def _enqueue_pairs(study: optuna.Study, pairs: list[tuple[int, int]]) -> int:
+    """Queue the (E, D) pairs the study has not tried or queued yet (a resumed study queues nothing twice)."""
+    seen = {(t.params.get("encoder_ratio"), t.params.get("decoder_ratio")) for t in study.get_trials(deepcopy=False)}
+    seen |= {(t.system_attrs.get("fixed_params", {}).get("encoder_ratio"), t.system_attrs.get("fixed_params", {}).get("decoder_ratio"))
+             for t in study.get_trials(deepcopy=False)}
+    fresh = [p for p in pairs if p not in seen]
+    for e, d in fresh:
+        study.enqueue_trial({"encoder_ratio": e, "decoder_ratio": d}, user_attrs={"queued": "feasible-grid"})
+    return len(fresh)
+
+
+def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: Target,
+              log: Callable[[str], None]) -> tuple[SupernetAccuracy, list[tuple[int, int]]]:
+    """The search's supernet and the pairs it covers: found, given or trained."""
+    if args.supernet_max:
+        try:
+            e_max, d_max = (int(v) for v in args.supernet_max.split(","))
+        except ValueError:
+            raise UsageError(f"--supernet-max: {args.supernet_max!r} is not E,D (two integers)") from None
+        pairs = [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
+    else:
+        pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width)
+    if not pairs:
+        pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
+    quick = QUICK_SUPERNET if args.quick else {}
+    settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
+                                sandwich=Sandwich(args.supernet_random, args.supernet_distill),
+                                **{k: v for k, v in quick.items() if k != "steps"})
+    device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
+    root = args.supernet_root or Path(args.out) / "supernets"
+    accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log)
+    return accuracy, [p for p in pairs if accuracy.covers(base.replace(encoder_ratio=p[0], decoder_ratio=p[1]))]
 
 
 console = cli.console(main)

@@ -284,11 +284,14 @@ def proxy_check(study: optuna.Study) -> str | None:
     trained = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
                if t.user_attrs.get("trained") and t.values is not None]
     beat = sum(t.values[0] < constant for t in trained)
-    line = (f"accuracy proxy: the best constant guess (the validation median) scores EPE {constant:.3f}; "
-            f"{beat} of {len(trained)} trained candidates beat it")
+    supernet = study.user_attrs.get("accuracy_source") == "supernet"
+    what = "supernet" if supernet else "proxy"
+    line = (f"accuracy {what}: the best constant guess (the validation median) scores EPE {constant:.3f}; "
+            f"{beat} of {len(trained)} {'scored' if supernet else 'trained'} candidates beat it")
     if trained and 2 * beat < len(trained):
-        line += ("\nwarning: most candidates have not trained past a constant guess, so their EPE order is mostly "
-                 "noise; raise --proxy-steps (the proxy trains faster on a GPU: --proxy-device cuda)")
+        more = ("train a longer supernet (--supernet-steps; it trains faster on a GPU: --supernet-device cuda)" if supernet
+                else "raise --proxy-steps (the proxy trains faster on a GPU: --proxy-device cuda)")
+        line += f"\nwarning: most candidates score no better than a constant guess, so their EPE order is mostly noise; {more}"
     return line
 
 

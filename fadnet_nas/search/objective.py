@@ -46,12 +46,13 @@ from ..cost import FlopBound, LatencyEstimator, Target, latency_estimator, spec_
 from ..errors import CandidateFailed, TrainingError
 from ..model import build_model
 from ..spec import SearchSpace, Spec, padded_size
+from .accuracy import AccuracyEstimate, ProxyAccuracy
 from .optuna_compat import fail_stale_trials, set_dashboard_constraints
-from .proxy import ProxyConfig, proxy_epe
+from .proxy import ProxyConfig
 
 CONSTRAINT_KEY = "latency_over_budget_ms"
 _COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
-                 "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe")
+                 "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe", "accuracy_source", "supernet_hash")
 
 
 @dataclass
@@ -76,9 +77,12 @@ class SearchObjective:
     log: Callable[[str], None] = print
     estimator: LatencyEstimator | None = None
     bound: FlopBound | None = None
+    #: the accuracy estimate (default: the per-candidate training proxy of ``proxy``)
+    accuracy: AccuracyEstimate | None = None
     _run_size: tuple[int, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        self.accuracy = self.accuracy or ProxyAccuracy(self.proxy)
         self.estimator = self.estimator or latency_estimator(self.target)
         self.bound = self.bound or FlopBound(self.target)
         self._run_size = padded_size(self.height, self.width)
@@ -109,8 +113,11 @@ class SearchObjective:
     def _same_spec(self, trial: Trial, content_hash: str) -> tuple[FrozenTrial | None, FrozenTrial | None]:
         """(a finished trial with this hash, an earlier RUNNING trial with it) in the study."""
         done = running = None
+        key = self.accuracy.key
         for other in trial.study.get_trials(deepcopy=False):
             if other.number == trial.number or other.user_attrs.get("content_hash") != content_hash:
+                continue
+            if other.user_attrs.get("accuracy_key", "proxy") != key:  # scored by another estimate
                 continue
             finished = other.state == TrialState.COMPLETE or (
                 other.state == TrialState.PRUNED and other.user_attrs.get("status") == "over-budget")
@@ -149,6 +156,10 @@ class SearchObjective:
         spec = self.spec_for(trial)
         content_hash = spec.content_hash
         trial.set_user_attr("content_hash", content_hash)  # first: other workers look for it
+        trial.set_user_attr("accuracy_key", self.accuracy.key)
+        trial.set_user_attr("accuracy_source", self.accuracy.source)
+        if self.accuracy.source == "supernet":
+            trial.set_user_attr("supernet_hash", self.accuracy.key.split(":", 1)[1])
         trial.set_user_attr("spec", spec.to_dict())
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         cached = self._cached(trial, content_hash)
@@ -188,17 +199,24 @@ class SearchObjective:
         if latency.latency_ms > limit_ms:
             trial.set_user_attr("status", "over-budget")
             self.log(f"trial {trial.number}: {trial.params} {latency.latency_ms:.1f} ms ({latency.source}) is over "
-                     f"{self.prune_factor:g} x the {self.budget_ms:g} ms budget; recorded without training (pruned)")
+                     f"{self.prune_factor:g} x the {self.budget_ms:g} ms budget; recorded without scoring (pruned)")
             raise optuna.TrialPruned("over budget")
+        if latency.latency_ms > self.budget_ms and not self.accuracy.covers(spec):
+            # a supernet covers the pairs that could meet the budget; this one cannot
+            trial.set_user_attr("status", "over-budget")
+            self.log(f"trial {trial.number}: {trial.params} {latency.latency_ms:.1f} ms is over the {self.budget_ms:g} ms "
+                     "budget and outside the supernet; recorded without scoring (pruned)")
+            raise optuna.TrialPruned("over budget (outside the supernet)")
 
-        trial.set_user_attr("status", "training")
+        source = self.accuracy.source
+        trial.set_user_attr("status", "training" if source == "proxy" else "scoring")
         try:
-            epe = proxy_epe(spec, self.proxy)
+            epe = self.accuracy.score(spec)
         except TrainingError as exc:
-            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy proxy could not train it: {exc}")
+            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy {source} could not score it: {exc}")
         if not math.isfinite(epe):
-            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy proxy's validation EPE is {epe}")
+            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy {source}'s validation EPE is {epe}")
         trial.set_user_attr("epe", epe)
-        trial.set_user_attr("status", "trained")
-        trial.set_user_attr("trained", True)
+        trial.set_user_attr("status", "trained" if source == "proxy" else "scored")
+        trial.set_user_attr("trained", True)  # scored by the accuracy estimate (proxy_check counts these)
         return epe, latency.latency_ms

@@ -13,6 +13,7 @@ train again unless it needs wider subnets.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import time
@@ -174,6 +175,19 @@ def train_supernet(settings: SupernetSettings, root: str | Path = DEFAULT_ROOT, 
     folder = Path(root) / settings.content_hash
     if (folder / MANIFEST).is_file():
         return open_trained(folder)
+    if rank != 0 or world_size > 1:
+        return _train(settings, folder, device, progress, report, workers, rank, world_size, on_trainer)
+    folder.mkdir(parents=True, exist_ok=True)
+    # search workers started together train one supernet: the others wait here, then open it
+    with open(folder / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (folder / MANIFEST).is_file():
+            return open_trained(folder)
+        return _train(settings, folder, device, progress, report, workers, rank, world_size, on_trainer)
+
+
+def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool, report: bool, workers: int, rank: int,
+           world_size: int, on_trainer: Callable[[SupernetTrainer], None] | None) -> TrainedSupernet | None:
     train, val = datasets(settings)
     widest = Supernet(settings.base, settings.pairs).spec
     config = TrainConfig(spec=widest, schedule=settings.resolved_schedule(), out_dir=folder,

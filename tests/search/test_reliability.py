@@ -11,7 +11,7 @@ import fadnet_nas.cli
 import fadnet_nas.search.__main__ as search_command
 from fadnet_nas.errors import TrainingError
 from fadnet_nas.export import main as export_main
-from fadnet_nas.search import objective as objective_module
+from fadnet_nas.search import accuracy as accuracy_module
 
 from .test_search import _space
 
@@ -21,7 +21,7 @@ search_main = search_command.main
 def _args(tmp_path, *extra, budget="1000"):
     return ["--quick", "--budget-ms", budget, "--device", "agx", "--space", str(_space(tmp_path)),
             "--storage", f"sqlite:///{tmp_path / 's.db'}", "-o", str(tmp_path / "out"), "--no-progress",
-            "--study-name", "s", "--sampler", "grid", "--trials", "4", *extra]
+            "--study-name", "s", "--sampler", "grid", "--trials", "4", "--accuracy", "proxy", *extra]
 
 
 def _one_error_line(err: str) -> str:
@@ -37,11 +37,11 @@ def test_a_search_whose_candidates_all_fail_stops_with_the_reason(tmp_path, monk
             raise TrainingError("non-finite loss (nan) at round 1, epoch 1, step 1; stopped, nothing was saved")
         return math.nan
 
-    monkeypatch.setattr(objective_module, "proxy_epe", proxy)
+    monkeypatch.setattr(accuracy_module, "proxy_epe", proxy)
     assert fadnet_nas.cli.run(search_main, _args(tmp_path, "--max-failures", "2")) == 1
     line = _one_error_line(capsys.readouterr().err)
     assert "stopped after 2 candidates in a row could not be scored; the last: trial 1" in line
-    assert ("validation EPE is nan" if failure == "nan" else "could not train it: non-finite loss") in line
+    assert ("validation EPE is nan" if failure == "nan" else "could not score it: non-finite loss") in line
     study = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 's.db'}")
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.FAIL] * 2
     assert not (tmp_path / "out" / "best.yaml").exists()
@@ -105,7 +105,7 @@ def test_ctrl_c_during_a_search_is_one_line_without_optunas_traceback(tmp_path, 
     def interrupted(spec, config):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(objective_module, "proxy_epe", interrupted)
+    monkeypatch.setattr(accuracy_module, "proxy_epe", interrupted)
     assert fadnet_nas.cli.run(search_main, _args(tmp_path)) == 130
     err = capfd.readouterr().err
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "interrupted"

@@ -80,7 +80,7 @@ def test_quick_search_writes_study_best_variants_and_plot(quick_study):
 
 def test_quick_run_on_the_default_space_starts_with_the_published_ladder(tmp_path):
     args = ["--quick", "--budget-ms", "66", "--device", "agx", "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}",
-            "--out", str(tmp_path / "studies"), "--no-progress", "--study-name", "s"]
+            "--out", str(tmp_path / "studies"), "--no-progress", "--study-name", "s", "--accuracy", "proxy"]
     assert fadnet_nas.cli.run(search_main, args) == 0
     trials = _study(tmp_path).trials
     assert [t.user_attrs.get("published") for t in trials] == ["fadnet-t", "fadnet-s", "fadnet-m", "fadnet++"]
@@ -275,7 +275,7 @@ def test_a_killed_worker_loses_nothing_and_no_spec_is_trained_twice(tmp_path):
     _postgres_or_skip()
     name = f"worker-kill-{uuid.uuid4().hex[:8]}"
     args = ["fadnet_nas.search", "--budget-ms", "150", "--device", "agx", "--quick", "--trials", "8",
-            "--sampler", "random", "--storage", POSTGRES_URL, "--study-name", name,
+            "--sampler", "random", "--storage", POSTGRES_URL, "--study-name", name, "--accuracy", "proxy",
             "--heartbeat-interval", "1", "--grace-period", "3", "--no-progress"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     workers = [subprocess.Popen([sys.executable, "-m", *args, "--seed", str(seed), "--out", str(tmp_path / f"w{seed}")],
@@ -325,3 +325,33 @@ def test_a_killed_worker_loses_nothing_and_no_spec_is_trained_twice(tmp_path):
             optuna.delete_study(study_name=name, storage=POSTGRES_URL)
         except KeyError:
             pass
+
+
+def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_another_budget(tmp_path, capsys):
+    args = ["--quick", "--device", "agx", "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--out", str(tmp_path / "studies"),
+            "--no-progress", "--space", str(_space(tmp_path))]
+    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", str(BUDGET_MS)]) == 0
+    out = capsys.readouterr().out
+    assert "accuracy: training supernet" in out
+    folders = sorted((tmp_path / "studies" / "supernets").glob("*/supernet.json"))
+    assert len(folders) == 1
+    supernet_hash = folders[0].parent.name
+    study = optuna.load_study(study_name=f"tiny-agx-{BUDGET_MS}ms-576x960-sn{supernet_hash[:8]}-quick",
+                              storage=f"sqlite:///{tmp_path / 'fadnet.db'}")
+    scored = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert scored and all(t.user_attrs["accuracy_source"] == "supernet" and t.user_attrs["supernet_hash"] == supernet_hash
+                          for t in scored)
+    # the pairs that could meet the budget were all scored, fastest first; (2, 2) at 47.7 ms could not
+    pairs = [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in study.trials]
+    assert pairs[0] == (1, 1) and sorted(pairs) == [(1, 1), (1, 2), (2, 1)]
+    # exported variants carry the weights they inherit, and those reproduce the supernet's score
+    manifest = json.loads((tmp_path / "studies" / "variants.json").read_text())
+    entry = manifest["variants"][0]
+    spec = fadnet_nas.load_spec(tmp_path / "studies" / entry["spec"])
+    model = fadnet_nas.build_model(spec)
+    fadnet_nas.load_checkpoint(model, tmp_path / "studies" / entry["weights"])
+    # a tighter budget needs only narrower subnets: the same supernet is reused, nothing is trained
+    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40"]) == 0
+    out = capsys.readouterr().out
+    assert f"reusing supernet {supernet_hash}" in out and "training supernet" not in out
+    assert len(list((tmp_path / "studies" / "supernets").glob("*/supernet.json"))) == 1

@@ -1,0 +1,194 @@
+"""The search's accuracy estimates behind one call: ``estimate.score(spec) -> EPE``.
+
+- :class:`ProxyAccuracy` trains each candidate from scratch for a few hundred steps (minutes each);
+- :class:`SupernetAccuracy` slices the candidate out of a trained weight-sharing supernet,
+  recalibrates its BN statistics and validates it (seconds each).
+
+Each has a ``source`` and a ``key`` the trials record (``accuracy_source``, ``accuracy_key``) so
+that results of different estimates are never mixed in the cache, and a ``settings`` dict the
+study stores. :func:`supernet_pairs` says which candidates a supernet must cover for a search.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from torch import Tensor
+
+from ..cost import FlopBound, Target, latency_estimator, spec_costs
+from ..errors import TrainingError, UsageError
+from ..evaluation import constant_guess
+from ..spec import SearchSpace, Spec, padded_size
+from ..supernet.scoring import SupernetScorer
+from ..supernet.store import SupernetSettings, TrainedSupernet, find_supernet, open_trained, train_supernet
+from .proxy import ProxyConfig, proxy_epe
+
+Pair = tuple[int, int]
+RATIO_KEYS = ("encoder_ratio", "decoder_ratio")
+
+
+class AccuracyEstimate(Protocol):
+    source: str
+
+    @property
+    def key(self) -> str: ...
+
+    def settings(self) -> dict[str, Any]: ...
+
+    def covers(self, spec: Spec) -> bool: ...
+
+    def score(self, spec: Spec) -> float: ...
+
+
+@dataclass
+class ProxyAccuracy:
+    """Validation EPE after a short from-scratch training of the candidate (:mod:`.proxy`)."""
+
+    proxy: ProxyConfig
+    source: str = "proxy"
+
+    @property
+    def key(self) -> str:
+        return "proxy"
+
+    def settings(self) -> dict[str, Any]:
+        p = self.proxy
+        return {"steps": p.steps, "crop": list(p.crop), "batch_size": p.batch_size, "train_samples": p.train_samples,
+                "val_samples": p.val_samples, "data": p.data}
+
+    def covers(self, spec: Spec) -> bool:
+        return True
+
+    def score(self, spec: Spec) -> float:
+        return proxy_epe(spec, self.proxy)
+
+
+@dataclass
+class SupernetAccuracy:
+    """Validation EPE of the candidate's slice of a trained supernet, BN recalibrated."""
+
+    trained: TrainedSupernet
+    device: str = "cpu"
+    source: str = "supernet"
+    _scorer: SupernetScorer | None = field(default=None, init=False, repr=False)
+
+    @property
+    def key(self) -> str:
+        return f"supernet:{self.trained.content_hash}"
+
+    def settings(self) -> dict[str, Any]:
+        s = self.trained.settings
+        return {"source": "supernet", "supernet": s.content_hash, "steps": s.steps, "crop": list(s.crop),
+                "batch_size": s.batch_size, "val_samples": s.val_samples, "data": s.data,
+                "widest": list(s.widest), "sandwich": s.sandwich.to_dict()}
+
+    @property
+    def scorer(self) -> SupernetScorer:
+        if self._scorer is None:
+            self._scorer = self.trained.scorer(self.device)
+        return self._scorer
+
+    def constant_epe(self) -> float:
+        """EPE of the best constant guess on the validation pairs every subnet is scored on."""
+        s = self.trained.settings
+        return constant_guess(self.scorer.val_data, s.data.split(":")[0], s.base.max_disp, s.val_samples).epe
+
+    def weights(self, spec: Spec) -> dict[str, Tensor]:
+        """The weights ``spec`` inherits from the supernet, BN recalibrated (what export writes beside it)."""
+        return self.scorer.subnet(spec.encoder_ratio, spec.decoder_ratio).state_dict()
+
+    def covers(self, spec: Spec) -> bool:
+        base = self.trained.settings.base
+        same_rest = spec.replace(name=base.name, encoder_ratio=base.encoder_ratio,
+                                 decoder_ratio=base.decoder_ratio).content_hash == base.content_hash
+        widest = self.trained.settings.widest
+        return same_rest and spec.encoder_ratio <= widest[0] and spec.decoder_ratio <= widest[1]
+
+    def score(self, spec: Spec) -> float:
+        if not self.covers(spec):
+            widest = self.trained.settings.widest
+            raise TrainingError(f"E={spec.encoder_ratio} D={spec.decoder_ratio} is not a subnet of supernet "
+                                f"{self.trained.content_hash} (widths up to E={widest[0]} D={widest[1]}, one base spec)")
+        return self.scorer.score_ratios(spec.encoder_ratio, spec.decoder_ratio)
+
+
+def ratio_pairs(space: SearchSpace, base: Spec) -> list[Pair]:
+    """Every (E, D) of a space over the ratios only (a supernet covers nothing else)."""
+    others = sorted(set(space.params) - set(RATIO_KEYS))
+    if others:
+        raise UsageError(f"--accuracy supernet: space {space.name!r} also searches {', '.join(others)}; a supernet "
+                         "shares weights across ratios only: use --accuracy proxy for this space")
+    def values(key: str, fixed: int) -> tuple[int, ...]:
+        return space.params[key].values() if key in space.params else (fixed,)
+    return [(e, d) for e in values("encoder_ratio", base.encoder_ratio) for d in values("decoder_ratio", base.decoder_ratio)
+            if space.ratio_problem(e, d) is None]
+
+
+def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: float, height: int,
+                   width: int) -> list[Pair]:
+    """The candidates a supernet must cover: every pair of the space that could meet the budget, fastest first.
+
+    On a device profile that is the pairs its predicted latency puts within the budget. On a measured
+    device, timing every pair would cost more than the search, so the FLOP bound (a latency no
+    implementation beats) decides: a superset of the feasible pairs. Both grow with E and with D
+    (every layer widens), so each row of E is priced upwards in D only until the budget is passed.
+    """
+    estimator = latency_estimator(target) if target.is_profile else FlopBound(target)
+    run_size = padded_size(height, width)
+    by_encoder: dict[int, list[int]] = {}
+    for e, d in ratio_pairs(space, base):
+        by_encoder.setdefault(e, []).append(d)
+    within: list[tuple[float, Pair]] = []
+    for e in sorted(by_encoder):
+        row = 0
+        for d in sorted(by_encoder[e]):
+            spec = base.replace(encoder_ratio=e, decoder_ratio=d)
+            latency = estimator.estimate(spec, height, width, spec_costs(spec, *run_size)).latency_ms
+            if latency > budget_ms:
+                break
+            within.append((latency, (e, d)))
+            row += 1
+        if row == 0:  # even the narrowest decoder of this E is over: wider E are too
+            break
+    return [pair for _, pair in sorted(within)]
+
+
+def parse_accuracy(value: str) -> tuple[str, str | None]:
+    """``proxy``, ``supernet`` or ``supernet:PATH`` (a trained supernet's folder) from ``--accuracy``."""
+    kind, _, path = value.partition(":")
+    if kind not in ("proxy", "supernet") or (kind == "proxy" and path):
+        raise UsageError(f"--accuracy: {value!r} is not proxy, supernet or supernet:PATH")
+    return kind, path or None
+
+
+def supernet_accuracy(settings: SupernetSettings, path: str | None, root: str | Path, device: str, progress: bool,
+                      log: Callable[[str], None]) -> SupernetAccuracy:
+    """The supernet estimate for a search: the given one, a matching finished one under ``root``, or a new one.
+
+    A new one is trained here (resumably: rerun the command after an interruption to continue it).
+    """
+    if path is not None:
+        trained = open_trained(path)
+        wide = trained.settings.widest
+        if trained.settings.base.content_hash != settings.base.content_hash:
+            raise UsageError(f"--accuracy supernet:{path}: was trained on another base spec than the space's "
+                             f"({trained.settings.base.name})")
+        if wide[0] < settings.widest[0] or wide[1] < settings.widest[1]:
+            log(f"note: supernet {trained.content_hash} reaches E={wide[0]} D={wide[1]}; candidates wider than that "
+                "that could meet the budget are left unscored")
+        log(f"accuracy: supernet {trained.content_hash} from {trained.folder}")
+        return SupernetAccuracy(trained, device)
+    found = find_supernet(settings, root)
+    if found is not None:
+        log(f"accuracy: reusing supernet {found.content_hash} ({found.folder}; widths up to "
+            f"E={found.settings.widest[0]} D={found.settings.widest[1]})")
+        return SupernetAccuracy(found, device)
+    e, d = settings.widest
+    log(f"accuracy: training supernet {settings.content_hash} over {len(settings.pairs)} pairs (widths up to E={e} D={d}), "
+        f"{settings.steps} steps with the sandwich rule at {settings.crop[0]}x{settings.crop[1]} into "
+        f"{Path(root) / settings.content_hash}; interrupted, it resumes when the command is run again")
+    trained = train_supernet(settings, root, device, progress=progress, report=progress)
+    return SupernetAccuracy(trained, device)
