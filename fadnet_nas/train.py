@@ -5,6 +5,7 @@ Examples::
     python -m fadnet_nas.train --spec spaces/fadnet-t.yaml                 # synthetic data, ~10 min on 2 cores
     python -m fadnet_nas.train --spec studies/best.yaml --data sceneflow:/data/sceneflow --height 384 --width 768
     python -m fadnet_nas.train --spec fadnet-t -o runs/t --resume          # continue a stopped run
+    python -m fadnet_nas.train --spec studies/best.yaml --init studies/best.pth   # start from trained weights
     torchrun --nproc_per_node 2 -m fadnet_nas.train --spec fadnet-t --steps 20   # DDP
 """
 
@@ -47,9 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
     p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
     p.add_argument("--resume", action="store_true", help="continue from <out>/last.pth exactly where it stopped")
+    p.add_argument("--init", metavar="FILE", default=None,
+                   help="start from the weights in FILE instead of random ones: a final.pth or last.pth of a run, a "
+                        "save_checkpoint file or a released FADNet++ .pth; a file that records a spec must record "
+                        "--spec's network. Recorded in last.pth, so --resume needs it no more (and refuses it)")
     p.add_argument("--trust-checkpoint", action="store_true",
-                   help="UNSAFE: let --resume load a checkpoint that holds arbitrary Python objects (loading such a "
-                        "file can run code); only for files whose source you trust")
+                   help="UNSAFE: let --resume and --init load a checkpoint that holds arbitrary Python objects "
+                        "(loading such a file can run code); only for files whose source you trust")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, augmentation and initial weights")
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     p.add_argument("--val-samples", type=int, default=50, help="validation pairs scored after every epoch (0 = none)")
@@ -67,6 +72,12 @@ def _device(value: str, local_rank: int) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.init is not None:
+        if args.resume:
+            raise UsageError("--init: not with --resume; the run's last.pth already holds its weights and records "
+                             "the file it started from")
+        if not Path(args.init).is_file():
+            raise UsageError(f"--init {args.init}: no such file")
     spec = resolve_spec(args.spec)
     synthetic_only = all(dataset_entry(s.name).preset is not None for s in parse_data_spec(args.data))
     schedule = load_schedule(args.schedule or ("synthetic" if synthetic_only else "sceneflow"))
@@ -108,10 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed=args.seed, workers=args.workers, amp=False if args.no_amp else None,
         val_samples=args.val_samples or None, independent_jitter=args.independent_jitter, rank=rank,
         world_size=world_size, progress=not args.no_progress, data_name=parse_data_spec(args.data)[0].name,
+        init=Path(args.init) if args.init else None, trust_checkpoint=args.trust_checkpoint,
     )
     trainer = Trainer(config, train_data, val_data)
     if args.resume:
-        trainer.resume(trust=args.trust_checkpoint)
+        trainer.resume()
     report = cli.Reporter(args.json)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -119,6 +131,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         report.say(f"training {spec.name} ({spec.content_hash}) on {args.data} with the {schedule.name} schedule "
                    f"({len(schedule.rounds)} rounds), crop {size[0]}x{size[1]}, batch {args.batch_size}x{world_size}, "
                    f"{device}{', AMP' if trainer.amp else ''}; run folder {out}")
+        if trainer.init is not None:
+            report.say(f"started from the weights in {trainer.init['path']} (sha256 {trainer.init['sha256']})")
 
     def on_sigint(signum: int, frame: object) -> None:
         first = not trainer.stop_requested
@@ -128,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("stopping after this step (Ctrl-C again to stop at once) ..." if first else
                   "finishing this step's update first, then stopping ...", file=sys.stderr, flush=True)
 
-    signal.signal(signal.SIGINT, on_sigint)
+    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         summaries = trainer.run()
     except KeyboardInterrupt:
@@ -136,6 +150,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"interrupted: checkpoint saved to {trainer.checkpoint_path}; continue with --resume --out {out}",
                   file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:  # main(argv) called in a process (a test, a notebook) leaves its Ctrl-C handling as it was
+        signal.signal(signal.SIGINT, previous)
     summary = trainer.finish()
     if rank == 0:
         report.say(summary_table(summaries))

@@ -19,6 +19,7 @@ from torch import nn
 
 from ..errors import CheckpointError
 from ..files import atomic_save
+from ..spec import Spec, spec_from_dict
 
 _WRAPPERS = ("state_dict", "model", "model_state_dict", "net")
 _PREFIXES = ("module.", "_orig_mod.")
@@ -84,19 +85,20 @@ def _listing(names: list[str], limit: int = 4) -> str:
 
 
 def load_checkpoint(model: nn.Module, checkpoint: str | os.PathLike[str] | Mapping[str, Any],
-                    trust: bool = False) -> dict[str, Any]:
+                    trust: bool = False, source: str | None = None) -> dict[str, Any]:
     """Load a released FADNet++ checkpoint, or one of ours, into ``model``.
 
     Returns the whole checkpoint dict (epoch, spec, …) for callers that want more than the
     weights. Raises :class:`CheckpointError` naming missing, unexpected and mis-shaped tensors,
     and for files that are not tensors and plain data (see :func:`read_checkpoint`; ``trust``).
+    ``source`` names a checkpoint passed as a dict (already read) in those errors.
 
     >>> import fadnet_nas
     >>> model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
     >>> fadnet_nas.load_checkpoint(model, "fadnet-t.pth")  # doctest: +SKIP
     """
     if isinstance(checkpoint, Mapping):
-        source, obj = "<checkpoint>", dict(checkpoint)
+        source, obj = source or "<checkpoint>", dict(checkpoint)
     else:
         source, obj = str(checkpoint), read_checkpoint(checkpoint, trust)
     state = extract_state_dict(obj, source)
@@ -119,6 +121,21 @@ def load_checkpoint(model: nn.Module, checkpoint: str | os.PathLike[str] | Mappi
         raise CheckpointError(f"{source}: does not fit spec {name!r}: " + "; ".join(problems))
     model.load_state_dict(state, strict=True)
     return obj
+
+
+def check_recorded_spec(checkpoint: Mapping[str, Any], spec: Spec, source: str = "<checkpoint>") -> None:
+    """Raise :class:`CheckpointError` if ``checkpoint`` records a spec of another network than ``spec``.
+
+    Ours record their spec; released checkpoints carry none, and only their tensor names and
+    shapes can be checked (by :func:`load_checkpoint`).
+    """
+    recorded = checkpoint.get("spec")
+    if not isinstance(recorded, Mapping):
+        return
+    trained = spec_from_dict(recorded, source=f"{source}: spec")
+    if trained.content_hash != spec.content_hash:
+        raise CheckpointError(f"{source}: holds weights of spec {trained.name!r} ({trained.content_hash}), "
+                              f"not of {spec.name!r} ({spec.content_hash})")
 
 
 def save_checkpoint(path: str | os.PathLike[str], model: nn.Module, **extra: Any) -> None:

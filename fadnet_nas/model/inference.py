@@ -8,9 +8,8 @@ import numpy as np
 import torch
 
 from ..data.transforms import normalize_image
-from ..errors import CheckpointError
-from ..spec import Spec, spec_from_dict
-from .checkpoint import load_checkpoint
+from ..spec import Spec
+from .checkpoint import check_recorded_spec, load_checkpoint
 from .fadnet import FADNet, build_model
 from .padding import run_padded
 
@@ -22,13 +21,7 @@ def load_trained(spec: Spec, weights: str, device: torch.device, trust: bool = F
     checkpoints carry none and are checked by tensor names and shapes only.
     """
     model = build_model(spec)
-    checkpoint = load_checkpoint(model, weights, trust)
-    recorded = checkpoint.get("spec")
-    if isinstance(recorded, dict):
-        trained = spec_from_dict(recorded, source=f"{weights}: spec")
-        if trained.content_hash != spec.content_hash:
-            raise CheckpointError(f"{weights}: holds weights of spec {trained.name!r} ({trained.content_hash}), "
-                                  f"not of {spec.name!r} ({spec.content_hash})")
+    check_recorded_spec(load_checkpoint(model, weights, trust), spec, str(weights))
     return model.to(device).eval()
 
 

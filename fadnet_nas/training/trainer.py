@@ -5,10 +5,14 @@ random numbers of their augmentation are functions of (seed, round, epoch, step)
 resumed from any checkpoint sees exactly the batches the uninterrupted run would have seen.
 (RNG states are saved as well, for anything that draws from the global generators.)
 
+A run starts from the seed's random weights or, with ``TrainConfig.init``, from the weights of a
+checkpoint of the same network; that file (path and SHA-256) is recorded in ``last.pth`` and
+``summary.json``, so a resumed run needs only ``last.pth``.
+
 A run without an ``out_dir`` trains in memory and writes nothing (the search's accuracy proxy).
 Checkpoints (``last.pth``, written atomically after every epoch, on Ctrl-C and at the end)
 hold model, optimizer, AMP scaler, position (round, epoch, step, global step), RNG states,
-the spec and the schedule. ``final.pth`` holds the trained weights and the spec.
+the spec, the schedule and the init file. ``final.pth`` holds the trained weights and the spec.
 A non-finite loss stops the run with :class:`TrainingError` and leaves the last good
 checkpoint untouched.
 
@@ -44,7 +48,7 @@ from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evalua
 from ..evaluation.metrics import epe as epe_metric
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
-from ..model.checkpoint import read_checkpoint
+from ..model.checkpoint import check_recorded_spec, load_checkpoint, read_checkpoint
 from ..spec import Spec, spec_from_dict
 from .curve import plot_learning_curve
 from .losses import fadnet_loss
@@ -76,6 +80,11 @@ class TrainConfig:
     curve_every: int | None = None
     curve_samples: int = 16
     jitter: bool = True  # colour jitter of the training crops
+    #: start from the weights of this checkpoint (ours, a final.pth/last.pth, or a released one) instead of the
+    #: seed's random ones; a checkpoint that records a spec must record this network
+    init: Path | None = None
+    #: UNSAFE: let ``init`` and :meth:`Trainer.resume` read checkpoints that hold arbitrary Python objects
+    trust_checkpoint: bool = False
 
 
 @dataclass
@@ -161,6 +170,33 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def file_digest(path: str | Path) -> str:
+    """The first 16 hex digits of the SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def load_init(model: torch.nn.Module, path: str | Path, spec: Spec, trust: bool = False) -> dict[str, str]:
+    """Load the weights of checkpoint ``path`` into ``model`` (built from ``spec``); returns the record
+    ``{"path", "sha256"}`` a run keeps of it.
+
+    A checkpoint that records a spec of another network is refused, naming both specs and hashes;
+    one that does not fit ``model`` is refused naming its missing and mis-shaped tensors (each a
+    one-line :class:`~fadnet_nas.errors.CheckpointError` that names the file).
+    """
+    state = read_checkpoint(path, trust)
+    check_recorded_spec(state, spec, str(path))
+    load_checkpoint(model, state, source=str(path))
+    return {"path": str(path), "sha256": file_digest(path)}
+
+
+def _describe_init(record: dict[str, str] | None) -> str:
+    return f"{record['path']} (sha256 {record['sha256']})" if record else "the seed's random weights"
+
+
 def weights_checksum(model: torch.nn.Module) -> str:
     """SHA-256 of the parameters: equal on every rank after DDP steps.
 
@@ -189,7 +225,12 @@ class Trainer:
         # the initial weights are a function of the seed alone, whatever ran before in the process
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.model = build_model(config.spec).to(self.device)
+            self.model = build_model(config.spec)
+        #: the checkpoint the run started from, ``{"path", "sha256"}``; None: the seed's random weights
+        self.init: dict[str, str] | None = None
+        if config.init is not None:
+            self.init = load_init(self.model, config.init, config.spec, config.trust_checkpoint)
+        self.model = self.model.to(self.device)
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
         self.module.inference_memory_format = torch.contiguous_format
@@ -267,6 +308,7 @@ class Trainer:
             "curve_window": self._curve_epes,
             "summaries": [dataclasses.asdict(s) for s in self.summaries],
             "skipped": self.skipped,
+            "init": self.init,
         }
         atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
         self._write_metrics()
@@ -293,10 +335,12 @@ class Trainer:
     def resume(self, trust: bool = False) -> None:
         """Continue from ``last.pth``; the spec and schedule must be those of the run.
 
-        ``trust`` loads a checkpoint that holds arbitrary Python objects (see
-        :func:`fadnet_nas.model.checkpoint.read_checkpoint`); ours never need it.
+        The run keeps the init file its checkpoint records; with ``config.init`` set, that must be
+        the same file (by SHA-256). ``trust`` (or ``config.trust_checkpoint``) loads a checkpoint
+        that holds arbitrary Python objects (see :func:`fadnet_nas.model.checkpoint.read_checkpoint`);
+        ours never need it.
         """
-        state = read_checkpoint(self.checkpoint_path, trust)
+        state = read_checkpoint(self.checkpoint_path, trust or self.config.trust_checkpoint)
         missing = [key for key in self._RESUMABLE if key not in state]
         if missing:
             raise TrainingError(f"{self.checkpoint_path}: is not a resumable checkpoint (no {', '.join(missing)}); "
@@ -307,6 +351,11 @@ class Trainer:
                                 f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
         if schedule_from_dict(state["schedule"]).rounds != self.config.schedule.rounds:
             raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
+        recorded = state.get("init")
+        if self.config.init is not None and (recorded or {}).get("sha256") != (self.init or {}).get("sha256"):
+            raise TrainingError(f"{self.checkpoint_path}: the run started from {_describe_init(recorded)}, "
+                                f"not from {_describe_init(self.init)}; resume with the same init file or start a new run folder")
+        self.init = recorded
         self.module.load_state_dict(state["state_dict"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scaler.load_state_dict(state["scaler"])
@@ -530,6 +579,7 @@ class Trainer:
             "ranks_identical": len(set(checksums)) == 1,
             "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
             "constant_guess": dataclasses.asdict(self.constant) if self.constant is not None else None,
+            "init": self.init,
         }
         if self.writes:
             payload = {"state_dict": self.module.state_dict(), "spec": self.config.spec.to_dict(),

@@ -51,15 +51,22 @@ def test_trust_checkpoint_is_the_explicit_unsafe_way(tmp_path):
     assert marker.exists()  # what --trust-checkpoint warns about
 
 
-@pytest.mark.parametrize("command", ["predict", "evaluate", "train"])
+@pytest.mark.parametrize("command", ["predict", "evaluate", "train", "train --init"])
 def test_no_command_runs_code_from_a_checkpoint(tmp_path, command):
     spec = tmp_path / "tiny.yaml"
     fadnet_nas.dump_spec(SPEC, spec)
-    if command == "train":
+    if command.startswith("train"):
         run = tmp_path / "run"
         run.mkdir()
-        path, marker = _evil(run, "last.pth")
-        args = ["--spec", str(spec), "--out", str(run), "--resume", "--device", "cpu", "--height", "64", "--width", "128"]
+        if command == "train":
+            path, marker = _evil(run, "last.pth")
+            source = ["--resume"]
+        else:
+            path, marker = _evil(tmp_path)
+            source = ["--init", str(path)]
+        args = ["--spec", str(spec), "--out", str(run), *source, "--device", "cpu", "--height", "64", "--width", "128",
+                "--steps", "1", "--val-samples", "0", "--data", "synthetic:2"]
+        command = "train"
     else:
         path, marker = _evil(tmp_path)
         args = ["--spec", str(spec), "--weights", str(path), "--device", "cpu"]
