@@ -34,7 +34,8 @@ class UsageError(FadnetError):
 
 
 class SpecError(FadnetError):
-    """A spec, search-space or schedule file is malformed; the message names the file and the key."""
+    """A spec, search-space or schedule file, or a study's ``variants.json``, is malformed; the message names
+    the file and the key."""
 
 
 class ProfileError(FadnetError):

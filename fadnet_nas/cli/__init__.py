@@ -6,10 +6,19 @@ and a ``main(argv) -> int``; it is run by :func:`run`, which turns a
 exit status, and Ctrl-C into exit status 130. Library code never imports this package.
 """
 
-from .options import Formatter, Reporter, add_common_arguments, add_deprecated_alias, add_export_arguments, parse_size, parser
+from .options import (
+    Formatter,
+    Reporter,
+    add_common_arguments,
+    add_deprecated_alias,
+    add_export_arguments,
+    add_spec_argument,
+    parse_size,
+    parser,
+)
 from .runner import VERBS, console, run
 
 __all__ = [
-    "VERBS", "Formatter", "Reporter", "add_common_arguments", "add_deprecated_alias", "add_export_arguments", "console",
-    "parse_size", "parser", "run",
+    "VERBS", "Formatter", "Reporter", "add_common_arguments", "add_deprecated_alias", "add_export_arguments",
+    "add_spec_argument", "console", "parse_size", "parser", "run",
 ]

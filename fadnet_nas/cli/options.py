@@ -77,9 +77,7 @@ def add_common_arguments(p: argparse.ArgumentParser, *, spec: bool | str = False
     ``--no-progress``. ``json_output``: add ``--json``.
     """
     if spec:
-        p.add_argument("--spec", required=spec is True, default=None if spec is True else spec, metavar="FILE",
-                       help="spec YAML file (e.g. spaces/fadnet-s.yaml) or the name of a bundled variant "
-                            "(fadnet-t, fadnet-s, fadnet-m, fadnet++)")
+        add_spec_argument(p, required=spec is True, default=None if spec is True else spec)
     if size is not None:
         height, width = size
         extra = f"; {size_help}" if size_help else ""
@@ -102,6 +100,14 @@ def add_common_arguments(p: argparse.ArgumentParser, *, spec: bool | str = False
     if json_output:
         p.add_argument("--json", action="store_true",
                        help="print the figures as JSON on stdout (messages go to stderr)")
+
+
+def add_spec_argument(p: argparse.ArgumentParser | argparse._ArgumentGroup, required: bool = False,
+                      default: str | None = None) -> None:
+    """``--spec``, alone or in a group of alternatives (``train --spec S | --front FOLDER``)."""
+    p.add_argument("--spec", required=required, default=default, metavar="FILE",
+                   help="spec YAML file (e.g. spaces/fadnet-s.yaml) or the name of a bundled variant "
+                        "(fadnet-t, fadnet-s, fadnet-m, fadnet++)")
 
 
 def add_deprecated_alias(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:

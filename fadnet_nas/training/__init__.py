@@ -2,14 +2,17 @@
 
 - :mod:`.losses`   — the FADNet++ multi-scale loss on both networks' seven outputs;
 - :mod:`.schedule` — the four rounds (loss weights, length, learning rate) as a YAML-able object;
-- :mod:`.trainer`  — the loop: deterministic batches, atomic checkpoints, exact resume, DDP.
+- :mod:`.trainer`  — the loop: deterministic batches, atomic checkpoints, exact resume, DDP;
+- :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.
 """
 
+from .front import Front, FrontVariant, VariantRun, front_table, load_front, plan_front, train_front
 from .losses import fadnet_loss, multiscale_loss
 from .schedule import BUILTIN, Schedule, dump_schedule, load_schedule, sceneflow_schedule, synthetic_schedule
 from .trainer import TrainConfig, Trainer, summary_table
 
 __all__ = [
-    "BUILTIN", "Schedule", "TrainConfig", "Trainer", "dump_schedule", "fadnet_loss", "load_schedule",
-    "multiscale_loss", "sceneflow_schedule", "summary_table", "synthetic_schedule",
+    "BUILTIN", "Front", "FrontVariant", "Schedule", "TrainConfig", "Trainer", "VariantRun", "dump_schedule",
+    "fadnet_loss", "front_table", "load_front", "load_schedule", "multiscale_loss", "plan_front", "sceneflow_schedule",
+    "summary_table", "synthetic_schedule", "train_front",
 ]

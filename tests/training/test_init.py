@@ -73,15 +73,16 @@ def test_cli_trains_from_the_init_weights_and_records_them(tmp_path, run_train):
     schedule.write_text(yaml.safe_dump({"rounds": [{"weights": [1, 0, 0, 0, 0, 0, 0], "steps": 2, "lr": 1e-30}]}))
     run = tmp_path / "run"
     code, out, err = run_train("--spec", str(spec), "--init", str(init), "--schedule", str(schedule), "--out", str(run),
-                               *CLI_ARGS)
+                               *CLI_ARGS, "--json")
     assert code == 0, err
-    assert f"started from the weights in {init}" in out
+    assert f"started from the weights in {init}" in err
     expected, trained = _state(init), _state(run / "final.pth")
     parameters = [name for name, _ in fadnet_nas.build_model(SPEC).named_parameters()]
     for name in parameters:
         assert torch.allclose(trained[name], expected[name], rtol=0, atol=1e-20), name
     record = {"path": str(init), "sha256": file_digest(init)}
     assert json.loads((run / "summary.json").read_text())["init"] == record
+    assert json.loads(out)["init"] == record  # with --json, stdout holds the result alone (epoch lines go to stderr)
     assert torch.load(run / "last.pth", weights_only=True)["init"] == record
 
     init.unlink()  # --resume needs only last.pth, and keeps the record
