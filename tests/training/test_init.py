@@ -90,6 +90,11 @@ def test_cli_trains_from_the_init_weights_and_records_them(tmp_path, run_train):
     assert code == 0, err
     assert json.loads((run / "summary.json").read_text())["init"] == record
 
+    for name in ("final.pth", "last.pth"):  # a run's own files start another run
+        trained = _state(run / name)
+        started = _trainer(None, init=run / name).module.state_dict()
+        assert all(torch.equal(started[k], trained[k]) for k in trained), name
+
 
 def test_weights_of_another_network_are_refused_in_one_line(tmp_path, run_train):
     other = SPEC.replace(name="wider", decoder_ratio=2)
