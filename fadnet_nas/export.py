@@ -12,10 +12,12 @@ from collections.abc import Sequence
 import optuna
 
 from . import cli
-from .errors import EXIT_OK, UsageError
+from .errors import EXIT_OK, CheckpointError, UsageError
 from .files.names import output_folder, safe_name
+from .search.accuracy import SupernetAccuracy
 from .search.export import export_report, export_study
 from .search.study import DEFAULT_STORAGE, make_storage
+from .supernet.store import open_trained
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,7 +44,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     prefix = safe_name(args.names or default, "--names")
     output_folder(args.out)
     report = cli.Reporter(args.json)
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage)))
+    weights, source = None, None
+    folder = study.user_attrs.get("supernet_folder")
+    if study.user_attrs.get("accuracy_source") == "supernet" and folder:
+        try:  # the variants inherit their weights from the study's supernet, as the search exported them
+            accuracy = SupernetAccuracy(open_trained(folder))
+            weights, source = accuracy.weights, f"supernet {accuracy.trained.content_hash}"
+        except CheckpointError as exc:
+            report.say(f"warning: the study's supernet is not readable ({exc}); exporting specs without weights")
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
+                                                     weights=weights, weights_source=source)))
     return EXIT_OK
 
 

@@ -108,6 +108,9 @@ DATASETS: Mapping[str, DatasetEntry] = {
     "synthetic-flyingthings": DatasetEntry(_synthetic("flyingthings"), needs_path=False, preset="flyingthings",
                                            description="procedural FlyingThings3D-like pairs (the default before 0.3)",
                                            **_SCENEFLOW),
+    "synthetic-sanity": DatasetEntry(_synthetic("sanity"), needs_path=False, preset="sanity",
+                                     description="the easiest procedural pairs (1-2 fronto-parallel objects, max disp W/8): "
+                                                 "learnt within a few hundred CPU steps", **_SCENEFLOW),
 }
 
 

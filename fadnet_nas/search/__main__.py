@@ -171,6 +171,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         study.set_user_attr("proxy_constant_epe", constant)
         study.set_user_attr("accuracy_floor_epe", constant)
         study.set_user_attr("accuracy_source", accuracy.source)
+        if kind == "supernet":
+            study.set_user_attr("supernet_folder", str(accuracy.trained.folder.resolve()))
     if feasible_grid:
         trials = args.trials or (min(QUICK["trials"], len(covered)) if args.quick else len(covered))
         queued = _enqueue_pairs(study, covered[:trials])

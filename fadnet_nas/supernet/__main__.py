@@ -24,7 +24,7 @@ import torch.distributed as dist
 from .. import cli
 from ..cost import resolve_device
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
-from ..search.accuracy import ratio_pairs, supernet_pairs
+from ..search.accuracy import SupernetAccuracy, ratio_pairs, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
 from .store import DEFAULT_ROOT, SupernetSettings, train_supernet
@@ -116,11 +116,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     scores = []
     if specs:
-        scorer = trained.scorer(device)
+        estimate = SupernetAccuracy(trained, device)
         for spec in specs:
-            if not (spec.encoder_ratio <= e and spec.decoder_ratio <= d):
-                raise UsageError(f"--score: {spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) is wider than "
-                                 f"the supernet (E <= {e}, D <= {d})")
+            if not estimate.covers(spec):
+                raise UsageError(f"--score: {spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) is not a subnet "
+                                 f"of the supernet: wider than it (E <= {e}, D <= {d}) or on another base spec")
+        scorer = estimate.scorer
+        for spec in specs:
             scores.append({"spec": spec.name, "encoder_ratio": spec.encoder_ratio, "decoder_ratio": spec.decoder_ratio,
                            "epe": scorer.score_ratios(spec.encoder_ratio, spec.decoder_ratio)})
     lines = [f"supernet {trained.content_hash} in {trained.folder}"]

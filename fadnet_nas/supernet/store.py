@@ -202,13 +202,14 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
             raise TrainingError(f"{exc} (or delete {folder} to start it again)") from None
     if on_trainer is not None:
         on_trainer(trainer)
-    started = time.time()
+    started, cpu_started = time.time(), time.process_time()
     trainer.run()
     summary = trainer.finish()
     if rank != 0:
         return None
     manifest = {"format": "fadnet_nas.supernet/1", "settings": settings.to_dict(), "widest": widest.to_dict(),
                 "summary": summary, "train_seconds_this_session": time.time() - started,
+                "train_cpu_seconds_this_session": time.process_time() - cpu_started,
                 "constant_guess": asdict(trainer.constant) if trainer.constant else None}
     atomic_write_text(folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
     return open_trained(folder)

@@ -355,3 +355,7 @@ def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_a
     out = capsys.readouterr().out
     assert f"reusing supernet {supernet_hash}" in out and "training supernet" not in out
     assert len(list((tmp_path / "studies" / "supernets").glob("*/supernet.json"))) == 1
+    # a re-export slices the weights out of the study's supernet again
+    code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--study-name",
+                                            study.study_name, "--out", str(tmp_path / "again")])
+    assert code == 0 and (tmp_path / "again" / "best.pth").is_file()

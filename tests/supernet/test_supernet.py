@@ -194,4 +194,4 @@ def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
     assert fadnet_nas.cli.run(supernet_main, args) == 0
     assert "round 1" not in capsys.readouterr().out
     assert fadnet_nas.cli.run(supernet_main, [*args[:-1], "fadnet-s"]) == 2
-    assert "wider than the supernet" in capsys.readouterr().err
+    assert "is not a subnet of the supernet" in capsys.readouterr().err

@@ -1,0 +1,190 @@
+"""Fidelity of the supernet as the search's accuracy estimate, beside the old per-candidate proxy.
+
+For each spec it measures, on the embedded synthetic data:
+- the **reference**: a standalone run of the spec from scratch (the synthetic four-round schedule scaled
+  to ``--ref-steps``) at the supernet's crop, validated on the supernet's validation pairs;
+- the **supernet score**: the spec sliced out of one supernet (the search's default settings, or
+  ``--supernet-steps``), BN recalibrated, validated on the same pairs;
+- the **proxy score**: the search's old estimate, a 160-step training at 64x128.
+
+It reports Kendall's tau of each estimate against the references, the CPU-seconds of each approach,
+how often a wider subnet (E' >= E, D' >= D) scores worse than a narrower one, and whether the
+published variants among the specs come out in the paper's order. Finished runs are kept in
+``--results`` (JSON) as they finish, so a stopped benchmark resumes where it was.
+
+    python benchmarks/bench_supernet_fidelity.py [--specs 1:1,2:1,...] [--ref-steps 800] [--table]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+import fadnet_nas
+from fadnet_nas.cost import resolve_device
+from fadnet_nas.cost.calibration import parse_ratio_pairs
+from fadnet_nas.evaluation import constant_guess
+from fadnet_nas.files import atomic_write_text
+from fadnet_nas.search.accuracy import supernet_pairs
+from fadnet_nas.search.fidelity import kendall_tau
+from fadnet_nas.search.proxy import ProxyConfig, proxy_epe
+from fadnet_nas.spec import load_space
+from fadnet_nas.spec.space import resolve_space_path
+from fadnet_nas.supernet.store import SupernetSettings, datasets, train_supernet
+from fadnet_nas.supernet.training import Sandwich
+
+#: Twelve pairs over the supernet of the default search (66 ms on AGX: E, D up to 6), with FADNet-T (2, 1)
+#: and FADNet-S (4, 4) among them.
+DEFAULT_SPECS = "1:1,1:3,1:6,2:1,2:2,2:4,3:1,3:3,4:1,4:4,5:2,6:1"
+#: (E, D) of the published variants, in the paper's order of EPE (most accurate first)
+PUBLISHED = {(16, 16): "fadnet++", (8, 8): "fadnet-m", (4, 4): "fadnet-s", (2, 1): "fadnet-t"}
+
+
+def _wider_worse(scores: dict[tuple[int, int], float], tolerance: float) -> tuple[int, int]:
+    """(pairs where a wider subnet scores worse by more than ``tolerance`` (relative), comparable pairs)."""
+    worse = total = 0
+    for a, sa in scores.items():
+        for b, sb in scores.items():
+            if a != b and a[0] >= b[0] and a[1] >= b[1]:
+                total += 1
+                worse += sa > sb * (1 + tolerance)
+    return worse, total
+
+
+def table(results: dict, pairs: list[tuple[int, int]]) -> str:
+    rows = ["| E | D | reference EPE | x constant | supernet EPE | proxy EPE |", "|---|---|---|---|---|---|"]
+    constant = results.get("constant_epe")
+    for e, d in pairs:
+        ref = results["reference"].get(f"{e}:{d}")
+        sn = results["supernet"]["scores"].get(f"{e}:{d}") if results.get("supernet") else None
+        px = results["proxy"].get(f"{e}:{d}")
+        name = f" ({PUBLISHED[(e, d)]})" if (e, d) in PUBLISHED else ""
+
+        def fmt(r: dict | float | None) -> str:
+            value = r["epe"] if isinstance(r, dict) else r
+            return "-" if value is None else f"{value:.3f}"
+        ratio = f"{ref['epe'] / constant:.2f}" if ref and constant else "-"
+        rows.append(f"| {e} | {d}{name} | {fmt(ref)} | {ratio} | {fmt(sn)} | {fmt(px)} |")
+    return "\n".join(rows)
+
+
+def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
+    keys = [f"{e}:{d}" for e, d in pairs]
+    have = [k for k in keys if k in results["reference"]]
+    ref = [results["reference"][k]["epe"] for k in have]
+    lines = []
+    constant = results.get("constant_epe")
+    if constant:
+        beat = sum(r <= 0.75 * constant for r in ref)
+        lines.append(f"constant guess EPE {constant:.3f}; {beat} of {len(ref)} references beat it by >= 25 %")
+    sn_scores = results.get("supernet", {}).get("scores", {})
+    sn = results.get("supernet", {})
+    if sn:
+        lines.append(f"supernet: trained in {sn.get('train_wall_s') or float('nan'):.0f} s wall"
+                     + (f" ({sn['train_cpu_s']:.0f} CPU-s)" if sn.get("train_cpu_s") else "")
+                     + f", {len(sn_scores)} scores in {sn['score_cpu_s']:.0f} CPU-s")
+    for label, scores, seconds in (("supernet", sn_scores, sn.get("cpu_s")),
+                                   ("proxy", {k: v["epe"] for k, v in results["proxy"].items()},
+                                    sum(v["cpu_s"] for v in results["proxy"].values()) or None)):
+        both = [k for k in have if k in scores]
+        if len(both) >= 3:
+            tau = kendall_tau([scores[k] for k in both], [results["reference"][k]["epe"] for k in both])
+            lines.append(f"{label}: Kendall tau {tau:.2f} against the references on {len(both)} specs"
+                         + (f", {seconds:.0f} CPU-s in all" if seconds else ""))
+    if sn_scores:
+        by_pair = {tuple(map(int, k.split(":"))): v for k, v in sn_scores.items()}
+        for tol in (0.0, 0.02):
+            worse, total = _wider_worse(by_pair, tol)
+            lines.append(f"supernet: a wider subnet scores worse than a narrower one in {worse} of {total} comparable "
+                         f"pairs (tolerance {tol:.0%})")
+        published = [(p, by_pair[p]) for p in PUBLISHED if p in by_pair]
+        if len(published) >= 2:
+            in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+            names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
+            lines.append(f"published variants by the supernet: {names}: {'in' if in_order else 'NOT in'} the paper's order")
+    ref_s = sum(results["reference"][k]["cpu_s"] for k in have)
+    lines.append(f"references: {ref_s:.0f} CPU-s for {len(have)} runs")
+    return lines
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--specs", default=DEFAULT_SPECS, help="E:D ratio pairs over the FADNet++ backbone")
+    p.add_argument("--data", default="synthetic-sanity",
+                   help="training and validation data of every run (default synthetic-sanity: the only embedded set on "
+                        "which 12 standalone references learn to beat the constant guess by 25 %% within an hour on 2 cores)")
+    p.add_argument("--ref-steps", type=int, default=600, help="steps of each standalone reference run")
+    p.add_argument("--supernet-steps", type=int, default=600, help="steps of the supernet")
+    p.add_argument("--budget-ms", type=float, default=66.0,
+                   help="the supernet covers the pairs that could meet this budget on --target, as the search's (66)")
+    p.add_argument("--target", default="agx", help="device profile of --budget-ms (agx)")
+    p.add_argument("--random-subnets", type=int, default=Sandwich.random_subnets)
+    p.add_argument("--distill", type=float, default=Sandwich.distill)
+    p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
+    p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--device", default="cpu", help="torch device of every training and score (cpu, cuda)")
+    p.add_argument("--results", default="benchmarks/results/supernet_fidelity.json", help="JSON of finished runs (resumed)")
+    p.add_argument("--table", action="store_true", help="print the table and summary of --results, run nothing")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    pairs = parse_ratio_pairs(args.specs)
+    path = Path(args.results)
+    results = json.loads(path.read_text()) if path.is_file() else {"reference": {}, "proxy": {}}
+    if args.table:
+        print(table(results, pairs))
+        print("\n".join(summary(results, pairs)))
+        return
+
+    def save() -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, json.dumps(results, indent=2) + "\n")
+
+    base = fadnet_nas.variant("fadnet++")
+    space = load_space(resolve_space_path("ratio-pairs"))
+    covered = tuple(supernet_pairs(space, base, resolve_device(args.target), args.budget_ms, 576, 960))
+    settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
+                                sandwich=Sandwich(args.random_subnets, args.distill))
+    _, val = datasets(settings)
+    results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
+    results["settings"] = {"data": args.data, "ref_steps": args.ref_steps, "supernet": settings.to_dict(), "threads": args.threads,
+                           "device": args.device, "proxy": {"steps": ProxyConfig.steps, "crop": list(ProxyConfig.crop)}}
+
+    # the supernet (trained once, or found: its manifest holds what its training cost) and its scores
+    trained = train_supernet(settings, args.supernet_root, args.device, progress=True, report=True)
+    train_cpu = trained.manifest.get("train_cpu_seconds_this_session")
+    train_wall = trained.manifest.get("train_seconds_this_session")
+    scorer = trained.scorer(args.device)
+    started = time.process_time()
+    scores = {f"{e}:{d}": scorer.score_ratios(e, d) for e, d in tqdm(pairs, desc="supernet scores")}
+    score_cpu = time.process_time() - started
+    results["supernet"] = {"hash": trained.content_hash, "scores": scores, "train_cpu_s": train_cpu, "train_wall_s": train_wall,
+                           "score_cpu_s": score_cpu, "cpu_s": None if train_cpu is None else train_cpu + score_cpu}
+    save()
+
+    jobs = [("proxy", e, d) for e, d in pairs] + [("reference", e, d) for e, d in pairs]
+    for kind, e, d in tqdm(jobs, desc="standalone runs", unit="run"):
+        key = f"{e}:{d}"
+        if key in results[kind]:
+            continue
+        spec = base.replace(name=f"e{e}d{d}", encoder_ratio=e, decoder_ratio=d)
+        config = (ProxyConfig(data=args.data) if kind == "proxy" else
+                  ProxyConfig(steps=args.ref_steps, crop=settings.crop, batch_size=settings.batch_size,
+                              train_samples=settings.train_samples, val_samples=settings.val_samples, data=args.data))
+        config = ProxyConfig(**{**config.__dict__, "device": args.device})
+        started = time.process_time()
+        epe = proxy_epe(spec, config)
+        results[kind][key] = {"epe": epe, "cpu_s": time.process_time() - started, "steps": config.steps}
+        save()
+        tqdm.write(f"{kind} E={e} D={d}: EPE {epe:.3f}")
+    print(table(results, pairs))
+    print("\n".join(summary(results, pairs)))
+
+
+if __name__ == "__main__":
+    main()
