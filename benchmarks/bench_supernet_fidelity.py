@@ -97,6 +97,12 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
             tau = kendall_tau([scores[k] for k in both], [results["reference"][k]["epe"] for k in both])
             lines.append(f"{label}: Kendall tau {tau:.2f} against the references on {len(both)} specs"
                          + (f", {seconds:.0f} CPU-s in all" if seconds else ""))
+        # the yardstick: references trained long enough to beat the constant guess by >= 25 %
+        learnt = [k for k in both if constant and results["reference"][k]["epe"] <= 0.75 * constant]
+        if 3 <= len(learnt) < len(both):
+            tau = kendall_tau([scores[k] for k in learnt], [results["reference"][k]["epe"] for k in learnt])
+            lines.append(f"{label}: Kendall tau {tau:.2f} against the {len(learnt)} references that beat the constant "
+                         "guess by >= 25 %")
     if sn_scores:
         by_pair = {tuple(map(int, k.split(":"))): v for k, v in sn_scores.items()}
         for tol in (0.0, 0.02):
@@ -108,6 +114,14 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
             in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
             names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
             lines.append(f"published variants by the supernet: {names}: {'in' if in_order else 'NOT in'} the paper's order")
+    by_ref = {tuple(map(int, k.split(":"))): results["reference"][k]["epe"] for k in have}
+    worse, total = _wider_worse(by_ref, 0.0)
+    lines.append(f"references: a wider spec scores worse than a narrower one in {worse} of {total} comparable pairs")
+    published = [(p, by_ref[p]) for p in PUBLISHED if p in by_ref]
+    if len(published) >= 2:
+        in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+        names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
+        lines.append(f"published variants by the references: {names}: {'in' if in_order else 'NOT in'} the paper's order")
     ref_s = sum(results["reference"][k]["cpu_s"] for k in have)
     lines.append(f"references: {ref_s:.0f} CPU-s for {len(have)} runs")
     return lines

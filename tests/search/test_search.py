@@ -244,6 +244,9 @@ def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
     assert all(t["constraints"] and t["constraints"][0] > 0 for t in over)
     feasible = [t for t in trials if t["state"] == "Complete" and t["constraints"][0] <= 0]
     assert feasible
+    # which accuracy estimate scored each trial (the default: the supernet)
+    sources = [{a["key"]: a["value"] for a in t["user_attrs"]}.get("accuracy_source") for t in trials if t["state"] == "Complete"]
+    assert sources and set(sources) == {"supernet"}
     # the exported trials carry their names (a re-export in another test may have renamed them)
     shown = {t["number"]: a["value"] for t in trials for a in t["user_attrs"] if a["key"] == "variant"}
     exported = _study(tmp_path).user_attrs["exported_variants"]
