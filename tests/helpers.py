@@ -25,3 +25,33 @@ def run_cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.Co
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run([sys.executable, "-m", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def postgres_url_or_skip(url: str | None = None) -> str:
+    """The test PostgreSQL URL (``FADNET_TEST_POSTGRES`` or the project's local server); skip, or fail under CI,
+    when nothing answers there."""
+    import sqlalchemy
+
+    url = url or os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
+    try:
+        with sqlalchemy.create_engine(url).connect():
+            pass
+    except Exception as exc:  # no server, no driver, refused: all mean "cannot run this here"
+        reason = f"no PostgreSQL answers at {url} ({type(exc).__name__}); set FADNET_TEST_POSTGRES"
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return url
+
+
+def stop_after_updates(trainer, updates: int) -> None:
+    """Make ``trainer`` ask to stop (as Ctrl-C does) right after its ``updates``-th optimizer update."""
+    step = trainer.optimizer.step
+
+    def stepped(*args, **kwargs):
+        result = step(*args, **kwargs)
+        if trainer.position.global_step == updates - 1:
+            trainer.request_stop()
+        return result
+
+    trainer.optimizer.step = stepped

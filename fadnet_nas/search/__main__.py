@@ -26,7 +26,7 @@ from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
 from ..supernet.store import SupernetSettings
 from ..supernet.training import Sandwich
-from .accuracy import ProxyAccuracy, SupernetAccuracy, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
+from .accuracy import ProxyAccuracy, SupernetAccuracy, pairs_up_to, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
 from .export import export_report, export_study
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
@@ -217,11 +217,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
               log: Callable[[str], None]) -> tuple[SupernetAccuracy, list[tuple[int, int]]]:
     """The search's supernet and the pairs it covers: found, given or trained."""
     if args.supernet_max:
-        try:
-            e_max, d_max = (int(v) for v in args.supernet_max.split(","))
-        except ValueError:
-            raise UsageError(f"--supernet-max: {args.supernet_max!r} is not E,D (two integers)") from None
-        pairs = [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
+        pairs = pairs_up_to(space, base, args.supernet_max, "--supernet-max")
     else:
         pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width)
     if not pairs:

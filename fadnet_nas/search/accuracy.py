@@ -127,6 +127,15 @@ def ratio_pairs(space: SearchSpace, base: Spec) -> list[Pair]:
             if space.ratio_problem(e, d) is None]
 
 
+def pairs_up_to(space: SearchSpace, base: Spec, limit: str, option: str) -> list[Pair]:
+    """Every pair of the space up to ``limit`` ("E,D", the value of ``option``)."""
+    try:
+        e_max, d_max = (int(v) for v in limit.split(","))
+    except ValueError:
+        raise UsageError(f"{option}: {limit!r} is not E,D (two integers)") from None
+    return [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
+
+
 def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: float, height: int,
                    width: int) -> list[Pair]:
     """The candidates a supernet must cover: every pair of the space that could meet the budget, fastest first.

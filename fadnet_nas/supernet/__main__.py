@@ -24,7 +24,7 @@ import torch.distributed as dist
 from .. import cli
 from ..cost import resolve_device
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
-from ..search.accuracy import SupernetAccuracy, ratio_pairs, supernet_pairs
+from ..search.accuracy import SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
 from .store import DEFAULT_ROOT, SupernetSettings, train_supernet
@@ -64,11 +64,7 @@ def _pairs(args: argparse.Namespace) -> tuple[list[tuple[int, int]], object]:
     space = load_space(resolve_space_path(args.space))
     base = load_spec(space.base)
     if args.max_ratios:
-        try:
-            e_max, d_max = (int(v) for v in args.max_ratios.split(","))
-        except ValueError:
-            raise UsageError(f"--max-ratios: {args.max_ratios!r} is not E,D (two integers)") from None
-        pairs = [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
+        pairs = pairs_up_to(space, base, args.max_ratios, "--max-ratios")
     else:
         if not args.budget_ms > 0:
             raise UsageError(f"--budget-ms: must be a positive number of milliseconds, got {args.budget_ms:g}")

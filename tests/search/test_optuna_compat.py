@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import uuid
 
 import optuna
@@ -10,6 +9,8 @@ import pytest
 from optuna_dashboard._serializer import serialize_frozen_trial  # the dashboard's own reader, on purpose
 
 from fadnet_nas.search.optuna_compat import set_dashboard_constraints, set_finished_trial_user_attr
+
+from ..helpers import postgres_url_or_skip
 
 
 def test_dashboard_reads_the_constraints_we_write(tmp_path):
@@ -29,18 +30,7 @@ def test_dashboard_reads_the_constraints_we_write(tmp_path):
 
 
 def _postgres_url_or_skip() -> str:
-    import sqlalchemy
-
-    url = os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
-    try:
-        with sqlalchemy.create_engine(url).connect():
-            pass
-    except Exception as exc:  # no server, no driver, refused: all mean "cannot run this here"
-        reason = f"no PostgreSQL answers at {url} ({type(exc).__name__}); set FADNET_TEST_POSTGRES"
-        if os.environ.get("CI"):
-            pytest.fail(reason)
-        pytest.skip(reason)
-    return url
+    return postgres_url_or_skip()
 
 
 @pytest.mark.parametrize("backend", ["sqlite", "postgresql"])

@@ -25,7 +25,7 @@ from fadnet_nas.export import main as export_main
 from fadnet_nas.search.__main__ import main as search_main
 from fadnet_nas.spec.space import SPACES
 
-from ..helpers import ROOT
+from ..helpers import ROOT, postgres_url_or_skip
 
 # E=2,D=1 ~43.5 ms, E=1,D=1 ~39.3 ms, E=2,D=2 ~47.7 ms predicted on agx at 576x960
 BUDGET_MS = 46
@@ -260,16 +260,7 @@ POSTGRES_URL = os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://pos
 
 
 def _postgres_or_skip() -> None:
-    import sqlalchemy
-
-    try:
-        with sqlalchemy.create_engine(POSTGRES_URL).connect():
-            pass
-    except Exception as exc:  # no server, no driver, refused: all mean "cannot run this here"
-        reason = f"no PostgreSQL answers at {POSTGRES_URL} ({type(exc).__name__}); set FADNET_TEST_POSTGRES"
-        if os.environ.get("CI"):
-            pytest.fail(reason)
-        pytest.skip(reason)
+    postgres_url_or_skip(POSTGRES_URL)
 
 
 def test_a_killed_worker_loses_nothing_and_no_spec_is_trained_twice(tmp_path):

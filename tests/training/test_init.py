@@ -16,6 +16,8 @@ from fadnet_nas.errors import CheckpointError, TrainingError
 from fadnet_nas.training.schedule import load_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer, file_digest
 
+from ..helpers import stop_after_updates
+
 SPEC = fadnet_nas.variant("fadnet-t").replace(name="tiny", encoder_ratio=1, decoder_ratio=1)
 CLI_ARGS = ["--steps", "1", "--height", "64", "--width", "128", "--batch-size", "1", "--val-samples", "1",
             "--data", "synthetic:2", "--device", "cpu", "--no-progress"]
@@ -131,15 +133,7 @@ def test_a_run_started_from_init_resumes_exactly(tmp_path):
     expected = {k: v.clone() for k, v in reference.module.state_dict().items()}
 
     interrupted = _trainer(tmp_path / "run", init=init)
-    step = interrupted.optimizer.step
-
-    def stop_after_the_2nd_update(*args, **kwargs):
-        result = step(*args, **kwargs)
-        if interrupted.position.global_step == 1:
-            interrupted.request_stop()
-        return result
-
-    interrupted.optimizer.step = stop_after_the_2nd_update
+    stop_after_updates(interrupted, 2)
     with pytest.raises(KeyboardInterrupt):
         interrupted.run()
     assert torch.load(tmp_path / "run" / "last.pth", weights_only=True)["position"]["global_step"] == 2

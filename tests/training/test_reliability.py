@@ -16,7 +16,7 @@ from fadnet_nas.training import trainer as trainer_module
 from fadnet_nas.training.schedule import load_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer
 
-from ..helpers import run_cli
+from ..helpers import run_cli, stop_after_updates
 
 SPEC = fadnet_nas.variant("fadnet-t").replace(name="tiny", encoder_ratio=1, decoder_ratio=1)
 
@@ -228,15 +228,7 @@ def test_a_resumed_run_draws_the_same_learning_curve(tmp_path):
     reference = trainer(tmp_path / "reference")
     reference.run()
     interrupted = trainer(tmp_path / "run")
-    step = interrupted.optimizer.step
-
-    def stop_after_the_7th_update(*args, **kwargs):
-        result = step(*args, **kwargs)
-        if interrupted.position.global_step == 6:
-            interrupted.request_stop()
-        return result
-
-    interrupted.optimizer.step = stop_after_the_7th_update
+    stop_after_updates(interrupted, 7)
     with pytest.raises(KeyboardInterrupt):
         interrupted.run()
     resumed = trainer(tmp_path / "run")
