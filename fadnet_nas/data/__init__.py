@@ -17,7 +17,17 @@ from .eth3d import ETH3DDataset
 from .kitti import Kitti2012Dataset, Kitti2015Dataset
 from .middlebury import Middlebury2014Dataset, MiddleburyDataset
 from .pfm import read_pfm, write_pfm
-from .registry import DATA_HELP, DATASETS, DatasetEntry, DataSource, build_dataset, dataset_entry, list_datasets, parse_data_spec
+from .registry import (
+                       DATA_HELP,
+                       DATASETS,
+                       DatasetEntry,
+                       DataSource,
+                       build_dataset,
+                       dataset_entry,
+                       list_datasets,
+                       parse_data_spec,
+                       train_and_val,
+)
 from .sample import SPLITS, Split, StereoSample
 from .sceneflow import SceneFlowDataset
 from .synthetic import SyntheticConfig, SyntheticStereo, generate_sample
@@ -28,5 +38,5 @@ __all__ = [
     "DataSource", "DatasetEntry", "ETH3DDataset", "EvalTransform", "FileStereoDataset", "Kitti2012Dataset", "Kitti2015Dataset",
     "Middlebury2014Dataset", "MiddleburyDataset", "SampleFiles", "SceneFlowDataset", "Split", "StereoCalibration",
     "StereoSample", "SyntheticConfig", "SyntheticStereo", "TrainTransform", "Transform", "build_dataset", "dataset_entry",
-    "generate_sample", "list_datasets", "parse_data_spec", "read_calibration", "read_pfm", "to_tensors", "write_pfm",
+    "generate_sample", "list_datasets", "parse_data_spec", "train_and_val", "read_calibration", "read_pfm", "to_tensors", "write_pfm",
 ]

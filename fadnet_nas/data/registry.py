@@ -27,6 +27,7 @@ from .middlebury import Middlebury2014Dataset, MiddleburyDataset
 from .sample import Split, check_split
 from .sceneflow import SceneFlowDataset
 from .synthetic import SyntheticConfig, SyntheticStereo, synthetic_stages
+from .transforms import EvalTransform
 
 DATA_HELP = (
     "data set(s) as NAME:PATH[,NAME:PATH...], several = one concatenated mix; names: "
@@ -189,3 +190,16 @@ def build_dataset(
     config = synthetic if synthetic is not None else SyntheticConfig()
     parts = [DATASETS[s.name].build(s, split, transform, config, seed) for s in sources]
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
+
+
+def train_and_val(data: str, crop: tuple[int, int], train_samples: int, val_samples: int, seed: int = 0):  # noqa: ANN201
+    """(train, val) data sets of ``data`` for a run in memory (the search's proxy, a supernet).
+
+    Generated sets are sized by ``crop`` and hold ``train_samples`` / ``val_samples`` pairs; others are
+    read as they are (val: their val split).
+    """
+    synthetic = SyntheticConfig(*crop)
+    generated = ":" not in data and dataset_entry(data).preset is not None
+    train = build_dataset(f"{data}:{train_samples}" if generated else data, "train", synthetic=synthetic, seed=seed)
+    val = build_dataset(f"{data}:{val_samples}" if generated else data, "val", EvalTransform(), synthetic=synthetic, seed=seed)
+    return train, val

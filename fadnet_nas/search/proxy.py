@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..data import EvalTransform, SyntheticConfig, build_dataset, dataset_entry
+from ..data import train_and_val
 from ..evaluation import constant_guess, evaluate
 from ..spec import Spec
 from ..training import TrainConfig, Trainer, load_schedule
@@ -35,14 +35,7 @@ class ProxyConfig:
 
 
 def _datasets(config: ProxyConfig):  # noqa: ANN202 - (train, val) torch data sets
-    h, w = config.crop
-    synthetic = SyntheticConfig(h, w)
-    generated = ":" not in config.data and dataset_entry(config.data).preset is not None
-    name = f"{config.data}:{config.train_samples}" if generated else config.data
-    train = build_dataset(name, "train", synthetic=synthetic, seed=config.seed)
-    val_name = f"{config.data}:{config.val_samples}" if generated else name
-    val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=config.seed)
-    return train, val
+    return train_and_val(config.data, config.crop, config.train_samples, config.val_samples, config.seed)
 
 
 def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..data import EvalTransform, SyntheticConfig, build_dataset, dataset_entry
+from ..data import train_and_val
 from ..errors import CheckpointError, TrainingError
 from ..files import atomic_write_text
 from ..model.checkpoint import read_checkpoint
@@ -96,13 +96,7 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
 
 def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
     """The training and validation sets of a supernet (generated data: sized by ``crop``)."""
-    synthetic = SyntheticConfig(*settings.crop)
-    generated = ":" not in settings.data and dataset_entry(settings.data).preset is not None
-    name = f"{settings.data}:{settings.train_samples}" if generated else settings.data
-    train = build_dataset(name, "train", synthetic=synthetic, seed=settings.seed)
-    val_name = f"{settings.data}:{settings.val_samples}" if generated else settings.data
-    val = build_dataset(val_name, "val", EvalTransform(), synthetic=synthetic, seed=settings.seed)
-    return train, val
+    return train_and_val(settings.data, settings.crop, settings.train_samples, settings.val_samples, settings.seed)
 
 
 @dataclass
