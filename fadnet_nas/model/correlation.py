@@ -63,3 +63,22 @@ def correlation_macs(left_shape: tuple[int, ...], displacements: int) -> int:
     batch, channels, height, width = left_shape
     valid = sum(width - i for i in range(min(displacements, width)))
     return batch * channels * height * valid
+
+
+def correlation_standard_ops(left: Tensor, right: Tensor, displacements: int) -> Tensor:
+    """:func:`correlation` written with standard tensor operators only (pad, slice, mul, mean, cat).
+
+    Slower than the operator in eager mode, but every exporter understands it: ONNX export
+    (``python -m fadnet_nas.deploy``) uses it so that the graph needs no custom operator. The
+    feature width must be fixed when this is traced (the narrow-input rule depends on it).
+    """
+    width = left.shape[3]
+    padded = torch.nn.functional.pad(right, (displacements - 1, 0))
+    maps = []
+    for i in range(displacements):
+        if i < width:
+            shifted = padded[:, :, :, displacements - 1 - i : displacements - 1 - i + width]
+            maps.append((left * shifted).mean(1, keepdim=True))
+        else:  # displacements beyond the width repeat the zero-displacement map
+            maps.append(maps[0])
+    return torch.cat(maps, 1)

@@ -9,6 +9,18 @@ from ..spec import Spec
 from .networks import FeatureExtractor, RBNetC, RBNetS, warp_right_to_left
 
 
+def in_layout(x: Tensor, memory_format: torch.memory_format) -> Tensor:
+    """``x`` laid out as ``memory_format``, so that ``torch.cat`` keeps that layout.
+
+    A one-channel NCHW tensor already passes ``is_contiguous(memory_format=torch.channels_last)``
+    but its channel stride makes ``torch.cat`` choose NCHW for the result; for it, a view with
+    the channels-last strides of the same memory is enough (no copy).
+    """
+    if memory_format == torch.channels_last and x.dim() == 4 and x.shape[1] == 1 and x.is_contiguous():
+        return x.as_strided(x.shape, (x.stride(0), 1, x.stride(2), 1))
+    return x.contiguous(memory_format=memory_format)
+
+
 class FADNet(nn.Module):
     """The two-stage FADNet++ network described by ``spec``.
 
@@ -75,9 +87,16 @@ class FADNet(nn.Module):
         right_top = features_right[self.extract_network.skip_names[level]]
         initial = self.cunet(left, features_left, self.extract_network.skip_names, right_top)
         disparity = initial[0]
-        warped = warp_right_to_left(right, disparity)
+        # grid_sample returns NCHW whatever its input's layout: give it the model's, so that the
+        # concatenation below is one layout (an NCHW RB-NetS input made its full-resolution
+        # layers 6x slower on CPU)
+        # in fp32 whatever the model's precision: CPU grid_sample gives NaN in bfloat16
+        warped = warp_right_to_left(right.float(), disparity.float()).to(right.dtype)
+        warped = warped.contiguous(memory_format=self.memory_format)
         error = torch.sqrt(torch.sum((left - warped) ** 2, dim=1, keepdim=True) + 1e-8)
-        refined = self.dispnetres(torch.cat((left, right, warped, disparity, error), 1), initial)
+        fmt = self.memory_format
+        inputs = torch.cat((left, right, warped, in_layout(disparity, fmt), in_layout(error, fmt)), 1)
+        refined = self.dispnetres(inputs, initial)
         if self.training:
             return tuple(initial), tuple(refined)
         if return_initial:

@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from ..spec import Spec
 from .blocks import LEAKY_SLOPE, conv, deconv, encoder_block, iconv, predict, upflow
-from .correlation import correlation
+from .correlation import correlation, correlation_standard_ops
 
 NUM_SCALES = 7  # outputs at 1/1 … 1/64
 
@@ -114,6 +114,8 @@ class RBNetC(Decoder):
     def __init__(self, spec: Spec) -> None:
         super().__init__()
         self.displacements = spec.correlation_range
+        #: compute the correlation with standard operators (for exporters; see correlation_standard_ops)
+        self.standard_ops = False
         level = self.level = spec.correlation_level
         self.conv_redir = encoder_block(spec.block, spec.encoder_width(level), spec.redir_width, 1)
         self.post_correlation = f"conv{level}_1"
@@ -134,7 +136,8 @@ class RBNetC(Decoder):
     def forward(self, left: Tensor, left_features: dict[str, Tensor], skip_names: dict[int, str],
                 right_top: Tensor) -> list[Tensor]:
         left_top = left_features[skip_names[self.level]]
-        corr = F.leaky_relu(correlation(left_top, right_top, self.displacements), LEAKY_SLOPE)
+        correlate = correlation_standard_ops if self.standard_ops else correlation
+        corr = F.leaky_relu(correlate(left_top, right_top, self.displacements), LEAKY_SLOPE)
         x = getattr(self, self.post_correlation)(torch.cat((self.conv_redir(left_top), corr), 1))
         skips: list[Tensor] = [left] + [left_features[skip_names[k]] for k in range(1, self.level)] + [x]
         for name in self.block_names:

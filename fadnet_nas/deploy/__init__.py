@@ -1,0 +1,8 @@
+"""Deployment: inference backends and precisions (:mod:`.runtime`), the folded inference copy
+(:mod:`.fold`) and ONNX export (:mod:`.onnx`); ``python -m fadnet_nas.deploy`` is the command."""
+
+from .fold import inference_copy
+from .runtime import BACKENDS, DEFAULT_RUNTIME, PRECISIONS, Runner, Runtime, check_runtime, prepare, tune_cpu_allocator
+
+__all__ = ["BACKENDS", "DEFAULT_RUNTIME", "PRECISIONS", "Runner", "Runtime", "check_runtime", "inference_copy", "prepare",
+           "tune_cpu_allocator"]

@@ -1,0 +1,182 @@
+"""Backends and precisions of inference: how a trained spec runs when it is deployed or timed.
+
+A :class:`Runtime` is a ``(backend, precision)`` pair; :func:`prepare` turns a model into a callable
+``runner(left, right) -> disparity`` (float32, ``(B, 1, H, W)``) that runs it that way:
+
+============  =============================================================================
+``eager``     the PyTorch model as built (``fp32``), or a bfloat16 copy of it (``bf16``)
+``compiled``  :func:`~fadnet_nas.deploy.fold.inference_copy` (BatchNorm folded, plain convs,
+              channels-last) compiled by ``torch.compile`` (Inductor, with weight freezing: oneDNN
+              convolutions fused with their bias, activation and residual add); ``bf16`` casts the
+              folded copy first, which on CPUs with AMX runs the convolutions on the matrix units
+``onnxruntime``  the folded copy exported to ONNX (:mod:`fadnet_nas.deploy.onnx`), one session
+              per input size, run by ONNX Runtime (``fp32``; its CPU provider has no bf16 convolutions)
+============  =============================================================================
+
+Every runner warps the right view and computes the photometric error in float32 whatever the
+precision (PyTorch's CPU ``grid_sample`` gives NaN in bfloat16). On Linux, preparing a runner
+for the CPU also raises glibc's mmap threshold (:func:`tune_cpu_allocator`): without it every
+full-resolution activation is a fresh ``mmap`` whose pages fault in on first touch, which took
+about 13 % of FADNet-T's CPU forward here.
+"""
+
+from __future__ import annotations
+
+import copy
+import ctypes
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from ..errors import UsageError
+from ..model import FADNet
+from .fold import inference_copy
+
+BACKENDS = ("eager", "compiled", "onnxruntime")
+PRECISIONS = ("fp32", "bf16")
+DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
+
+
+@dataclass(frozen=True)
+class Runtime:
+    """How a model runs: a backend of :data:`BACKENDS` and a precision of :data:`PRECISIONS`."""
+
+    backend: str = "eager"
+    precision: str = "fp32"
+
+    @property
+    def label(self) -> str:
+        return f"{self.backend}/{self.precision}"
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return DTYPES[self.precision]
+
+    def to_dict(self) -> dict[str, str]:
+        return {"backend": self.backend, "precision": self.precision}
+
+
+DEFAULT_RUNTIME = Runtime()
+
+
+def onnxruntime_available() -> bool:
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def check_runtime(backend: str = "eager", precision: str = "fp32", device: torch.device | str | None = None) -> Runtime:
+    """Validate a ``--backend``/``--precision`` pair for ``device``; one-line errors name the option."""
+    if backend not in BACKENDS:
+        raise UsageError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+    if precision not in PRECISIONS:
+        raise UsageError(f"--precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
+    device = torch.device(device) if device is not None else None
+    if backend == "onnxruntime":
+        if not onnxruntime_available():
+            raise UsageError("--backend onnxruntime: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
+        if precision != "fp32":
+            raise UsageError("--backend onnxruntime: its CPU provider has no bfloat16 convolutions; "
+                             "use --precision fp32, or --backend compiled --precision bf16")
+        if device is not None and device.type == "cuda":
+            import onnxruntime
+
+            if "CUDAExecutionProvider" not in onnxruntime.get_available_providers():
+                raise UsageError("--backend onnxruntime: this onnxruntime has no CUDAExecutionProvider "
+                                 "(install onnxruntime-gpu, or use --device cpu)")
+    return Runtime(backend, precision)
+
+
+_ALLOCATOR_TUNED = False
+
+
+def tune_cpu_allocator() -> bool:
+    """Keep freed activations in glibc's heap instead of returning them to the OS (Linux only).
+
+    Raises ``M_MMAP_THRESHOLD`` to its 32 MiB maximum and ``M_TRIM_THRESHOLD`` to 1 GiB, as the
+    environment variables ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_TRIM_THRESHOLD_`` would. Idempotent;
+    returns whether the settings are in force.
+    """
+    global _ALLOCATOR_TUNED
+    if _ALLOCATOR_TUNED or not sys.platform.startswith("linux"):
+        return _ALLOCATOR_TUNED
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        _ALLOCATOR_TUNED = bool(libc.mallopt(m_mmap_threshold, 32 * 1024 * 1024)) and bool(
+            libc.mallopt(m_trim_threshold, 1 << 30))
+    except (OSError, AttributeError):  # not glibc
+        _ALLOCATOR_TUNED = False
+    return _ALLOCATOR_TUNED
+
+
+class Runner(nn.Module):
+    """``runner(left, right)``: the eval-mode float32 disparity of ``model`` run as ``runtime`` says.
+
+    It stays in eval mode whatever ``train()`` is called with (latency timing calls it), and keeps
+    the spec as ``runner.spec`` so that it can stand in for the model.
+    """
+
+    def __init__(self, model: FADNet, runtime: Runtime, device: torch.device) -> None:
+        super().__init__()
+        self.spec = model.spec
+        self.runtime = runtime
+        self.device = device
+        self.dtype = runtime.dtype
+        self._sessions: dict[tuple[int, int, int], object] = {}
+        if runtime.backend == "eager":
+            inner = model.eval() if runtime.precision == "fp32" else copy.deepcopy(model).eval().to(self.dtype)
+            self.inner: nn.Module | None = inner.to(device)
+        elif runtime.backend == "compiled":
+            folded = inference_copy(model, self.dtype).to(device)
+            self.inner = torch.compile(folded, dynamic=False, options={"freezing": True})
+        else:
+            self.folded = inference_copy(model).to("cpu")
+            self.folded.cunet.standard_ops = True
+            self.inner = None
+            self._workdir = tempfile.TemporaryDirectory(prefix="fadnet-ort-")
+
+    def train(self, mode: bool = True) -> Runner:  # always eval: a deployed model has no train mode
+        return self
+
+    def _session(self, batch: int, height: int, width: int):  # noqa: ANN202 - onnxruntime.InferenceSession
+        key = (batch, height, width)
+        if key not in self._sessions:
+            from .onnx import export_onnx, ort_session
+
+            path = Path(self._workdir.name) / f"model-{batch}x{height}x{width}.onnx"
+            export_onnx(self.folded, path, height, width, batch=batch, folded=True)
+            self._sessions[key] = ort_session(path, self.device)
+        return self._sessions[key]
+
+    def forward(self, left: Tensor, right: Tensor) -> Tensor:
+        if self.inner is None:
+            session = self._session(left.shape[0], left.shape[2], left.shape[3])
+            feed = {"left": left.float().contiguous().cpu().numpy(), "right": right.float().contiguous().cpu().numpy()}
+            return torch.from_numpy(session.run(None, feed)[0]).to(left.device)
+        return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
+
+
+def prepare(model: FADNet, runtime: Runtime = DEFAULT_RUNTIME, device: torch.device | str = "cpu") -> Runner:
+    """A :class:`Runner` of ``model`` (which it may share: eager fp32 runs ``model`` itself).
+
+    >>> import fadnet_nas, torch
+    >>> model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    >>> runner = prepare(model, Runtime("eager", "fp32"))
+    >>> runner(torch.zeros(1, 3, 64, 128), torch.zeros(1, 3, 64, 128)).shape
+    torch.Size([1, 1, 64, 128])
+    """
+    device = torch.device(device)
+    check_runtime(runtime.backend, runtime.precision, device)
+    if device.type == "cpu":
+        tune_cpu_allocator()
+    # copies made under inference_mode would be inference tensors, which cannot track versions
+    with torch.inference_mode(False), torch.no_grad():
+        return Runner(model, runtime, device)
