@@ -1,37 +1,67 @@
-"""Eval-mode inference speed of the published variants on this machine's CPU.
+"""Inference speed of the published variants: the released FADNet++ code and every backend x precision.
 
-For each variant: median forward time at 576x960 (batch 1, ``torch.inference_mode``), the
-achieved GMAC/s (fvcore MACs / time) and that as a fraction of this machine's fp32 matmul
-throughput measured in the same run. The baseline is the same model with the same weights
-computed as the released code does: NCHW tensors and the stride-1 transposed convolutions
-through PyTorch's ConvTranspose2d. Ours and the baseline are timed alternately in one process
-and their outputs compared.
+For each variant, in one process and timed alternately (median of ``--repeats`` after
+``--warmup``), batch 1, ``torch.inference_mode``, at 576x960 by default:
 
-    python benchmarks/bench_inference.py [--variants fadnet-t,fadnet-s] [--repeats 5]
+- ``released``: the released model definition (``networks/FADNet.py`` of a checkout of
+  https://github.com/HKBU-HPML/FADNet-PP, given with ``--released``; nothing of it is copied
+  into this project), with random weights that are then loaded into ours, so that every output
+  can be compared with the released one;
+- ``eager``, ``compiled`` and ``onnxruntime`` in fp32, ``eager`` and ``compiled`` in bf16
+  (:mod:`fadnet_nas.deploy.runtime`).
 
-The README's "Benchmarks" section keeps the figures of the last run on this class of machine.
+Reported: median ms, speed-up over the released code, GMAC/s (fvcore MACs / time), that as a
+fraction of this run's fp32 and bf16 matmul peaks (2048^3 GEMMs timed here; a MAC is 2 FLOPs),
+and each output's largest difference from the released output relative to its largest magnitude.
+The glibc allocator setting of the backends (:func:`fadnet_nas.deploy.tune_cpu_allocator`) is made
+before anything is timed, so the released code runs with it too.
+
+    git clone https://github.com/HKBU-HPML/FADNet-PP /tmp/FADNet-PP
+    python benchmarks/bench_inference.py --released /tmp/FADNet-PP [--variants fadnet-t,fadnet-s] \
+        [--backends eager/fp32,compiled/fp32] [--json benchmarks/results/inference.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
+import json
+import platform
 import statistics
+import sys
 import time
 import types
+import warnings
+from pathlib import Path
 
 import torch
-from torch import nn
 
 import fadnet_nas
 from fadnet_nas.cost.macs import fvcore_macs
-from fadnet_nas.model.blocks import StrideOneTransposedConv
+from fadnet_nas.deploy import Runtime, prepare, tune_cpu_allocator
 
-RELEASED_MS = {"fadnet-t": 191.0, "fadnet-s": 221.0, "fadnet-m": 511.0, "fadnet++": 1321.0}
+RUNTIMES = ("eager/fp32", "compiled/fp32", "onnxruntime/fp32", "eager/bf16", "compiled/bf16")
 
 
-def matmul_gflops(n: int = 2048, repeats: int = 10) -> float:
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def load_released(folder: Path):  # noqa: ANN201 - the released FADNet class
+    """The released ``FADNet`` class, imported without its package ``__init__`` (which needs CUDA extensions)."""
+    if not (folder / "networks" / "FADNet.py").is_file():
+        raise SystemExit(f"--released {folder}: no networks/FADNet.py there (a checkout of HKBU-HPML/FADNet-PP)")
+    for name in ("torchvision", "torchvision.utils"):  # imported for save_image only, never called here
+        module = types.ModuleType(name)
+        module.save_image = None
+        module.utils = module
+        sys.modules.setdefault(name, module)
+    package = types.ModuleType("networks")
+    package.__path__ = [str(folder / "networks")]
+    sys.modules["networks"] = package
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from networks.FADNet import FADNet  # type: ignore[import-not-found]
+    return FADNet
+
+
+def matmul_peak_flops(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     for _ in range(3):
         a @ b
     times = []
@@ -39,63 +69,82 @@ def matmul_gflops(n: int = 2048, repeats: int = 10) -> float:
         start = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - start)
-    return 2 * n**3 / statistics.median(times) / 1e9
-
-
-def released_computation(model: fadnet_nas.FADNet) -> fadnet_nas.FADNet:
-    """A copy of ``model`` that computes as the released code: NCHW, ConvTranspose2d iconvs."""
-    baseline = copy.deepcopy(model)
-    baseline.inference_memory_format = torch.contiguous_format
-    baseline.set_memory_format(torch.contiguous_format)
-    for layer in baseline.modules():
-        if isinstance(layer, StrideOneTransposedConv):
-            layer.forward = types.MethodType(nn.ConvTranspose2d.forward, layer)
-    return baseline
-
-
-def timed(model: nn.Module, left: torch.Tensor, right: torch.Tensor) -> tuple[float, torch.Tensor]:
-    start = time.perf_counter()
-    out = model(left, right)
-    return (time.perf_counter() - start) * 1e3, out
+    return 2 * n**3 / statistics.median(times)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--released", type=Path, default=None, help="a checkout of HKBU-HPML/FADNet-PP (omit: no released column)")
     p.add_argument("--variants", default="fadnet-t,fadnet-s,fadnet-m,fadnet++")
+    p.add_argument("--backends", default=",".join(RUNTIMES), help="backend/precision pairs to time")
     p.add_argument("--height", type=int, default=576)
     p.add_argument("--width", type=int, default=960)
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--warmup", type=int, default=2)
+    p.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = p.parse_args()
 
+    warnings.filterwarnings("ignore")  # the released code's deprecation notes
+    tune_cpu_allocator()
     torch.manual_seed(0)
-    peak = matmul_gflops()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; fp32 matmul 2048^3: {peak:.1f} GFLOP/s")
-    header = (f"{'variant':9} {'ours ms':>8} {'baseline ms':>11} {'ours/base':>9} {'released ms':>11} {'ours/rel':>8} "
-              f"{'GMAC':>7} {'GMAC/s':>7} {'%peak':>6} {'max|diff|':>9}")
-    print(header)
+    released_cls = load_released(args.released) if args.released else None
+    runtimes = [Runtime(*label.split("/")) for label in args.backends.split(",")]
+    peaks = {"fp32": matmul_peak_flops(torch.float32), "bf16": matmul_peak_flops(torch.bfloat16)}
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}; "
+          f"matmul 2048^3: fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s", flush=True)
+    results = {"torch": torch.__version__, "threads": torch.get_num_threads(), "height": args.height, "width": args.width,
+               "repeats": args.repeats, "peak_gflops": {k: v / 1e9 for k, v in peaks.items()}, "variants": {}}
+    print(f"{'variant':9} {'runtime':17} {'ms':>8} {'vs released':>11} {'GMAC/s':>7} {'%fp32pk':>7} {'%bf16pk':>7} "
+          f"{'max|diff|':>9}", flush=True)
     for name in args.variants.split(","):
-        model = fadnet_nas.build_model(fadnet_nas.variant(name)).eval()
-        baseline = released_computation(model)
-        macs = fvcore_macs(model, args.height, args.width).macs
+        spec = fadnet_nas.variant(name)
+        ours = fadnet_nas.build_model(spec).eval()
+        released = None
+        if released_cls is not None:
+            released = released_cls(encoder_ratio=spec.encoder_ratio, decoder_ratio=spec.decoder_ratio).eval()
+            ours.load_state_dict(released.state_dict())
+        macs = fvcore_macs(ours, args.height, args.width).macs
         left, right = torch.randn(1, 3, args.height, args.width), torch.randn(1, 3, args.height, args.width)
-        ours, base = [], []
+        both = torch.cat((left, right), 1)
+        runners = {"released": (lambda: released(both)[1]) if released is not None else None}
+        for runtime in runtimes:
+            runner = prepare(ours, runtime)
+            runners[runtime.label] = (lambda r=runner: r(left, right))
+        runners = {k: v for k, v in runners.items() if v is not None}
+        times: dict[str, list[float]] = {k: [] for k in runners}
+        outputs: dict[str, torch.Tensor] = {}
         with torch.inference_mode():
+            for label, run in runners.items():  # first calls compile / export: not timed
+                outputs[label] = run()
             for i in range(args.warmup + args.repeats):
-                t_ours, out_ours = timed(model, left, right)
-                t_base, out_base = timed(baseline, left, right)
-                if i >= args.warmup:
-                    ours.append(t_ours)
-                    base.append(t_base)
-        del baseline
-        ms, base_ms = statistics.median(ours), statistics.median(base)
-        diff = (out_ours - out_base).abs().max().item() / max(out_base.abs().max().item(), 1e-12)
-        rel = RELEASED_MS.get(name)
-        gmacs_per_s = macs / 1e9 / (ms / 1e3)
-        print(f"{name:9} {ms:8.1f} {base_ms:11.1f} {ms / base_ms:9.2f} {rel or float('nan'):11.0f} "
-              f"{ms / rel if rel else float('nan'):8.2f} {macs / 1e9:7.2f} {gmacs_per_s:7.1f} "
-              f"{100 * 2 * gmacs_per_s / peak:5.1f}% {diff:9.1e}")
-    print("max|diff| is relative to the output's largest magnitude; %peak counts a MAC as 2 FLOPs.")
+                for label, run in runners.items():
+                    start = time.perf_counter()
+                    run()
+                    if i >= args.warmup:
+                        times[label].append((time.perf_counter() - start) * 1e3)
+        reference = outputs.get("released", outputs[next(iter(outputs))])
+        scale = max(reference.abs().max().item(), 1e-12)
+        rows = {}
+        base_ms = statistics.median(times["released"]) if "released" in times else None
+        for label, values in times.items():
+            ms = statistics.median(values)
+            gmacs = macs / 1e9 / (ms / 1e3)
+            row = {"median_ms": ms, "times_ms": values, "gmacs_per_s": gmacs,
+                   "fraction_fp32_peak": 2 * gmacs * 1e9 / peaks["fp32"], "fraction_bf16_peak": 2 * gmacs * 1e9 / peaks["bf16"],
+                   "max_rel_diff": (outputs[label] - reference).abs().max().item() / scale,
+                   "speedup_vs_released": base_ms / ms if base_ms else None}
+            rows[label] = row
+            speedup = f"{row['speedup_vs_released']:10.2f}x" if base_ms else f"{'-':>11}"
+            print(f"{name:9} {label:17} {ms:8.1f} {speedup} {gmacs:7.1f} {100 * row['fraction_fp32_peak']:6.1f}% "
+                  f"{100 * row['fraction_bf16_peak']:6.1f}% {row['max_rel_diff']:9.1e}", flush=True)
+        results["variants"][name] = {"gmacs": macs / 1e9, "runtimes": rows}
+        del runners, outputs
+    print("max|diff|: largest difference from the released output (or the first runtime's), relative to its largest "
+          "magnitude; bf16 differences are on random weights (see README for the EPE drift of trained ones).")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from . import cli
 from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
+from .deploy.runtime import DEFAULT_RUNTIME, check_runtime, prepare
 from .errors import EXIT_OK, UsageError
 from .evaluation import evaluate, format_results
 from .model.inference import load_trained
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli.add_common_arguments(p, spec=True, size=(256, 512), size_help="of the synthetic pairs (multiples of 64)",
                              device="auto", progress=True, json_output=True)
     cli.add_deprecated_alias(p, "--synthetic-size", "--height H --width W", "synthetic_size")
+    cli.add_runtime_arguments(p)
     p.add_argument("--trust-checkpoint", action="store_true",
                    help="UNSAFE: load --weights even if it holds arbitrary Python objects (loading such a file can run "
                         "code); only for files whose source you trust")
@@ -55,7 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     device = resolve_device(args.device, profiles=False).torch_device
     h, w = check_size(args.height, args.width, size_option, exact=True)
     sources = parse_data_spec(args.data)
-    model = load_trained(spec, args.weights, device, trust=args.trust_checkpoint)
+    runtime = check_runtime(args.backend, args.precision, device)
+    model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     results = []
     for source in sources:
         split = args.split if args.split != "auto" else dataset_entry(source.name).eval_split
@@ -63,8 +66,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         results.append(evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction,
                                 args.max_samples, progress=not (args.json or args.no_progress)))
     report = cli.Reporter(args.json)
+    if runtime != DEFAULT_RUNTIME:
+        report.say(f"run with --backend {runtime.backend} --precision {runtime.precision}")
     report.say(format_results(results))
-    report.result([r.to_dict() for r in results])
+    report.result([{**r.to_dict(), **runtime.to_dict()} for r in results])
     return EXIT_OK
 
 

@@ -21,6 +21,7 @@ import torch
 from . import cli
 from .cost import resolve_device
 from .cost.summary import format_summary, summarize
+from .deploy.runtime import check_runtime
 from .errors import EXIT_OK, UsageError
 from .spec import check_size, dumps_spec, resolve_spec
 
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
                              json_output=True)
     p.add_argument("--latency", action="store_true",
                    help="also give the eval-mode latency on --device (measured on a torch device, predicted by a profile)")
+    cli.add_runtime_arguments(p, "the latency is measured (a profile must have been measured the same way)")
     p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
     p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
     return p
@@ -45,7 +47,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     spec = resolve_spec(args.spec)
     check_size(args.height, args.width)
     target = resolve_device(args.device) if args.latency else None
-    info = summarize(spec, args.height, args.width, target, args.warmup, args.repeats, spec_source=args.spec)
+    runtime = check_runtime(args.backend, args.precision, target.torch_device if target else None)
+    info = summarize(spec, args.height, args.width, target, args.warmup, args.repeats, spec_source=args.spec,
+                     runtime=runtime)
     report = cli.Reporter(args.json)
     if args.json:
         report.result(info)

@@ -21,6 +21,7 @@ from . import cli
 from .cost import resolve_device
 from .data import write_pfm
 from .data.decode import read_rgb
+from .deploy.runtime import check_runtime, prepare
 from .errors import EXIT_OK, DataError, UsageError
 from .evaluation import colorize_disparity, write_png
 from .files.names import output_file
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
                              size_help="run the network at this size instead of the images' own (both or neither)",
                              device="auto", out="colourised disparity PNG to write", out_required=True,
                              json_output=True)
+    cli.add_runtime_arguments(p)
     p.add_argument("--trust-checkpoint", action="store_true",
                    help="UNSAFE: load --weights even if it holds arbitrary Python objects (loading such a file can run "
                         "code); only for files whose source you trust")
@@ -73,7 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"{args.left}: running at {run_w}x{run_h} is {run_h * run_w / 1e6:.1f} MP, more than --max-pixels "
                          f"{args.max_pixels / 1e6:.1f} MP; run smaller with --height/--width, or lift the bound with "
                          "--max-pixels 0")
-    model = load_trained(spec, args.weights, device, trust=args.trust_checkpoint)
+    runtime = check_runtime(args.backend, args.precision, device)
+    model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     disparity = predict_pair(model, left, right, device, size)
     write_png(args.out, colorize_disparity(disparity, max_disp=args.max_disp_colour))
     written = [args.out]

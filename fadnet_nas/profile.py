@@ -27,6 +27,7 @@ from . import cli
 from .cost import resolve_device
 from .cost.calibration import DEFAULT_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
 from .cost.profiles import PROFILES
+from .deploy.runtime import check_runtime
 from .errors import EXIT_OK, UsageError
 from .files.names import output_file
 from .spec import check_size, padded_size, resolve_spec
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                              progress=True, json_output=True)
     cli.add_deprecated_alias(p, "--output", "-o/--out", "out")
     cli.add_deprecated_alias(p, "--output-dir", "-o/--out", "out")
+    cli.add_runtime_arguments(p, "the specs are timed (the profile then serves that backend and precision only)")
     p.add_argument("--name", help="profile name (what info --device prints)")
     p.add_argument("--calibration", default=DEFAULT_CALIBRATION, help="E:D ratio pairs to fit on")
     p.add_argument("--holdout", type=int, default=5, help="random held-out E:D pairs to measure and predict (0: none)")
@@ -76,6 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"--balance: must be > 0, got {args.balance}")
     output_file(args.out)  # before measuring: an unwritable destination fails now
     device = resolve_device(args.device, profiles=False).torch_device
+    runtime = check_runtime(args.backend, args.precision, device)
     height, width = padded_size(*check_size(args.height, args.width))
     base = resolve_spec(args.spec)
     calibration = parse_ratio_pairs(args.calibration)
@@ -85,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "python -m fadnet_nas.profile " + " ".join(sys.argv[1:] if argv is None else argv)
     torch.set_grad_enabled(False)
     profile = profile_device(args.name, base, calibration, holdout, height, width, device, args.warmup,
-                             args.repeats, args.balance, command, progress=not args.no_progress)
+                             args.repeats, args.balance, command, progress=not args.no_progress, runtime=runtime)
     profile.dump(args.out)
     report.say(format_report(profile))
     report.say(f"wrote {args.out}")

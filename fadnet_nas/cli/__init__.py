@@ -12,6 +12,7 @@ from .options import (
     add_common_arguments,
     add_deprecated_alias,
     add_export_arguments,
+    add_runtime_arguments,
     add_spec_argument,
     parse_size,
     parser,
@@ -20,5 +21,5 @@ from .runner import VERBS, console, run
 
 __all__ = [
     "VERBS", "Formatter", "Reporter", "add_common_arguments", "add_deprecated_alias", "add_export_arguments",
-    "add_spec_argument", "console", "parse_size", "parser", "run",
+    "add_runtime_arguments", "add_spec_argument", "console", "parse_size", "parser", "run",
 ]

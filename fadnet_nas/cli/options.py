@@ -159,3 +159,13 @@ def _jsonable(value: Any) -> Any:
     if hasattr(value, "to_dict"):
         return value.to_dict()
     return str(value)
+
+
+def add_runtime_arguments(p: argparse.ArgumentParser, what: str = "the network runs") -> None:
+    """``--backend`` and ``--precision``: how ``what`` (see :mod:`fadnet_nas.deploy.runtime`)."""
+    from ..deploy.runtime import BACKENDS, PRECISIONS
+
+    p.add_argument("--backend", choices=BACKENDS, default="eager",
+                   help=f"how {what}: PyTorch eager, torch.compile of the BatchNorm-folded model, or ONNX Runtime")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                   help=f"arithmetic {what} in (bf16 uses the CPU's AMX/AVX-512 bf16 units where it has them)")

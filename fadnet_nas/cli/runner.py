@@ -19,6 +19,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "profile": ("fadnet_nas.profile", "measure a device and write its latency profile"),
     "data": ("fadnet_nas.data.__main__", "stereo data tools (preview samples as PNG files)"),
     "supernet": ("fadnet_nas.supernet.__main__", "train a weight-sharing supernet and score subnets of it"),
+    "deploy": ("fadnet_nas.deploy.__main__", "export a spec (and its weights) for deployment: ONNX, checked by ONNX Runtime"),
 }
 
 Main = Callable[[Sequence[str] | None], int]

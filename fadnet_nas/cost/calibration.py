@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..deploy.runtime import DEFAULT_RUNTIME, Runtime
 from ..errors import UsageError
 from ..model import build_model
 from ..spec import Spec
@@ -69,7 +70,8 @@ def describe_device(device: torch.device) -> str:
 
 
 def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, width: int, device: torch.device,
-                   warmup: int = 3, repeats: int = 10, progress: bool = True, label: str = "measuring") -> list[LatencyPoint]:
+                   warmup: int = 3, repeats: int = 10, progress: bool = True, label: str = "measuring",
+                   runtime: Runtime = DEFAULT_RUNTIME) -> list[LatencyPoint]:
     """Time ``base`` with each (E, D) in ``pairs``: one :class:`LatencyPoint` each."""
     from tqdm import tqdm
 
@@ -77,14 +79,15 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
     description = describe_device(device)
     today = datetime.date.today().isoformat()
     # one untimed forward first: the process's first forward pays one-off library set-up
-    measure_latency(build_model(specs[0]), height, width, device, warmup=1, repeats=1)
+    measure_latency(build_model(specs[0]), height, width, device, warmup=1, repeats=1, runtime=runtime)
     points = []
     for spec in tqdm(specs, desc=label, unit="spec", disable=not progress, file=sys.stderr):
         model = build_model(spec)
-        report = measure_latency(model, height, width, device, warmup=warmup, repeats=repeats)
+        report = measure_latency(model, height, width, device, warmup=warmup, repeats=repeats, runtime=runtime)
         del model
         details = {"repeats": repeats, "warmup": warmup, "min_ms": round(report.min_ms, 4),
-                   "p90_ms": round(report.p90_ms, 4), "threads": report.threads, "torch_device": str(device)}
+                   "p90_ms": round(report.p90_ms, 4), "threads": report.threads, "torch_device": str(device),
+                   "backend": runtime.backend, "precision": runtime.precision, "torch": torch.__version__}
         points.append(LatencyPoint(spec, height, width, report.median_ms,
                                    "python -m fadnet_nas.profile (median of eval-mode forwards, fadnet_nas.cost.timing)",
                                    today, description, details))
@@ -93,15 +96,17 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
 
 def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]], holdout: Sequence[tuple[int, int]],
                    height: int, width: int, device: torch.device, warmup: int = 3, repeats: int = 10,
-                   balance: float | None = None, created_by: str = "", progress: bool = True) -> DeviceProfile:
+                   balance: float | None = None, created_by: str = "", progress: bool = True,
+                   runtime: Runtime = DEFAULT_RUNTIME) -> DeviceProfile:
     """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile."""
-    points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration")
+    points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration", runtime)
     prior = FALLBACK_BALANCE_PRIOR if balance is None and len(points) < 3 else None
     source = "given (--balance)" if balance is not None else (
         f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
     profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
                         balance_source=source, created_by=created_by)
-    held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out") if holdout else []
+    held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out", runtime) \
+        if holdout else []
     rows = []
     for point in held:
         predicted = profile.model.predict_costs_ms(point.costs())
@@ -110,7 +115,7 @@ def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]]
                      "predicted_ms": round(predicted, 4), "error": round(predicted / point.latency_ms - 1.0, 6),
                      "source": point.source, "date": point.date, "details": point.details})
     return DeviceProfile(profile.name, profile.description, profile.model, profile.points, profile.loo_errors,
-                         profile.fit_errors, tuple(rows), created_by)
+                         profile.fit_errors, tuple(rows), created_by, backend=runtime.backend, precision=runtime.precision)
 
 
 def format_report(profile: DeviceProfile) -> str:

@@ -29,6 +29,7 @@ from typing import Protocol
 
 import torch
 
+from ..deploy.runtime import DEFAULT_RUNTIME, Runtime
 from ..errors import UsageError
 from ..model import build_model
 from ..spec import Spec, padded_size
@@ -102,6 +103,7 @@ class LatencyResult:
     source: str  # "measured" | "predicted" | "flop-bound"
     device: str  # the target's label
     spread_ms: tuple[float, float] | None = None
+    runtime: Runtime = DEFAULT_RUNTIME  # the backend and precision it holds for
 
 
 class LatencyEstimator(Protocol):
@@ -121,12 +123,14 @@ class MeasuredLatency:
     target: Target
     warmup: int = 2
     repeats: int = 5
+    runtime: Runtime = DEFAULT_RUNTIME
 
     def estimate(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> LatencyResult:
         h, w = padded_size(height, width)
         report = measure_latency(build_model(spec), h, w, self.target.torch_device, warmup=self.warmup,
-                                 repeats=self.repeats)
-        return LatencyResult(report.median_ms, "measured", self.target.label, (report.p10_ms, report.p90_ms))
+                                 repeats=self.repeats, runtime=self.runtime)
+        return LatencyResult(report.median_ms, "measured", self.target.label, (report.p10_ms, report.p90_ms),
+                             self.runtime)
 
 
 @dataclass
@@ -134,10 +138,15 @@ class PredictedLatency:
     """Predicts with the profile's per-layer latency model; nothing runs."""
 
     target: Target
+    runtime: Runtime = DEFAULT_RUNTIME
+
+    def __post_init__(self) -> None:
+        self.target.profile.require_runtime(self.runtime)
 
     def estimate(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> LatencyResult:
         costs = costs or spec_costs(spec, *padded_size(height, width))
-        return LatencyResult(self.target.profile.model.predict_costs_ms(costs), "predicted", self.target.label)
+        return LatencyResult(self.target.profile.model.predict_costs_ms(costs), "predicted", self.target.label,
+                             runtime=self.runtime)
 
 
 @dataclass
@@ -150,11 +159,14 @@ class FlopBound:
 
     target: Target
     peak_macs_per_s: float | None = None
+    #: the GEMM precision of the local peak (bf16 runs faster than the fp32 peak allows)
+    precision: str = "fp32"
 
     def peak(self) -> float:
         if self.peak_macs_per_s is None:
+            dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
             self.peak_macs_per_s = (self.target.profile.model.macs_per_s if self.target.is_profile
-                                    else measure_peak_macs_per_s(self.target.torch_device))
+                                    else measure_peak_macs_per_s(self.target.torch_device, dtype=dtype))
         return self.peak_macs_per_s
 
     def estimate(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> LatencyResult:
@@ -162,8 +174,13 @@ class FlopBound:
         return LatencyResult(costs.macs / self.peak() * 1e3, "flop-bound", self.target.label)
 
 
-def latency_estimator(target: Target, warmup: int = 2, repeats: int = 5) -> LatencyEstimator:
-    """The estimator for a target: predicted on a profile, measured on a local device."""
+def latency_estimator(target: Target, warmup: int = 2, repeats: int = 5,
+                      runtime: Runtime = DEFAULT_RUNTIME) -> LatencyEstimator:
+    """The estimator for a target: predicted on a profile, measured on a local device.
+
+    ``runtime`` is the backend and precision the latency is for; a profile measured with another
+    one is refused (:meth:`~fadnet_nas.cost.profiles.DeviceProfile.require_runtime`).
+    """
     if target.is_profile:
-        return PredictedLatency(target)
-    return MeasuredLatency(target, warmup, repeats)
+        return PredictedLatency(target, runtime)
+    return MeasuredLatency(target, warmup, repeats, runtime)

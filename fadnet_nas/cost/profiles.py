@@ -239,6 +239,17 @@ class DeviceProfile:
     created_by: str = ""  # the command that wrote the file
     datasheet: dict[str, Any] = field(default_factory=dict)
     path: Path | None = field(default=None, compare=False)  # where it was loaded from
+    backend: str = "eager"  # what the points were measured with (fadnet_nas.deploy.runtime)
+    precision: str = "fp32"
+
+    def require_runtime(self, runtime: Any) -> None:
+        """Refuse to predict for another backend or precision than the points were measured with."""
+        if (runtime.backend, runtime.precision) != (self.backend, self.precision):
+            where = self.path or f"built-in profile {self.name!r}"
+            raise ProfileError(f"{where}: measured with --backend {self.backend} --precision {self.precision}, "
+                               f"not {runtime.backend}/{runtime.precision}; build a profile for that with python -m "
+                               f"fadnet_nas.profile --backend {runtime.backend} --precision {runtime.precision}, or measure "
+                               "on a local --device")
 
     @property
     def loo_mape(self) -> float:
@@ -258,6 +269,7 @@ class DeviceProfile:
             data["created_by"] = self.created_by
         if self.datasheet:
             data["datasheet"] = dict(self.datasheet)
+        data["runtime"] = {"backend": self.backend, "precision": self.precision}
         data["model"] = self.model.to_dict()
         data["accuracy"] = {
             "loo_errors": [round(e, 6) for e in self.loo_errors],
@@ -359,8 +371,18 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
     datasheet = data.get("datasheet") or {}
     if not isinstance(datasheet, dict):
         raise fields.fail("datasheet", f"expected a mapping, got {datasheet!r}")
+    runtime = data.get("runtime") or {}  # profiles written before backends existed are eager fp32
+    if not isinstance(runtime, dict):
+        raise fields.fail("runtime", f"expected a mapping with backend and precision, got {runtime!r}")
+    from ..deploy.runtime import BACKENDS, PRECISIONS
+
+    backend, precision = runtime.get("backend", "eager"), runtime.get("precision", "fp32")
+    if backend not in BACKENDS:
+        raise fields.fail("runtime.backend", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if precision not in PRECISIONS:
+        raise fields.fail("runtime.precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}")
     return DeviceProfile(name, description, model, tuple(points), loo, fit_errors, tuple(holdout), created_by,
-                         dict(datasheet))
+                         dict(datasheet), backend=backend, precision=precision)
 
 
 def load_profile(path: str | Path) -> DeviceProfile:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..deploy.runtime import DEFAULT_RUNTIME, Runtime
 from ..model import build_model
 from ..spec import Spec, padded_size
 from .estimator import Target, latency_estimator
@@ -16,7 +17,7 @@ from .timing import measure_latency
 
 
 def summarize(spec: Spec, height: int, width: int, target: Target | None = None, warmup: int = 3, repeats: int = 10,
-              spec_source: str = "") -> dict[str, Any]:
+              spec_source: str = "", runtime: Runtime = DEFAULT_RUNTIME) -> dict[str, Any]:
     """Everything ``python -m fadnet_nas.info`` reports about ``spec`` at ``height x width``, as a dict.
 
     ``target`` (from :func:`~fadnet_nas.cost.estimator.resolve_device`) adds the latency: predicted
@@ -43,7 +44,7 @@ def summarize(spec: Spec, height: int, width: int, target: Target | None = None,
     }
     if target is not None and target.is_profile:
         profile = target.profile
-        predicted = latency_estimator(target).estimate(spec, run_h, run_w).latency_ms
+        predicted = latency_estimator(target, runtime=runtime).estimate(spec, run_h, run_w).latency_ms
         result["latency"] = {
             "source": "predicted", "profile": profile.name, "profile_file": str(profile.path),
             "latency_ms": predicted, "median_ms": predicted, "height": run_h, "width": run_w,
@@ -51,10 +52,10 @@ def summarize(spec: Spec, height: int, width: int, target: Target | None = None,
             "loo_mape_percent": round(profile.loo_mape, 3) if profile.loo_errors else None,
             "loo_max_abs_percent": round(100 * max(map(abs, profile.loo_errors)), 3) if profile.loo_errors else None,
             "holdout_mape_percent": None if profile.holdout_mape is None else round(profile.holdout_mape, 3),
-            "device": profile.description,
+            "device": profile.description, **runtime.to_dict(),
         }
     elif target is not None:
-        report = measure_latency(model, run_h, run_w, target.torch_device, warmup=warmup, repeats=repeats)
+        report = measure_latency(model, run_h, run_w, target.torch_device, warmup=warmup, repeats=repeats, runtime=runtime)
         result["latency"] = {**report.to_dict(), "source": "measured"}
     return result
 
@@ -77,12 +78,13 @@ def format_summary(info: dict[str, Any], spec_yaml: str) -> str:
             accuracy.append(f"LOO error {lat['loo_mape_percent']:.1f} % mean, {lat['loo_max_abs_percent']:.1f} % max")
         if lat["holdout_mape_percent"] is not None:
             accuracy.append(f"held-out MAPE {lat['holdout_mape_percent']:.1f} %")
-        lines.append(f"latency      {lat['latency_ms']:.1f} ms, predicted by profile '{lat['profile']}' "
+        lines.append(f"latency      {lat['latency_ms']:.1f} ms ({lat['backend']}/{lat['precision']}), "
+                     f"predicted by profile '{lat['profile']}' "
                      f"({lat['profile_file']}; {', '.join(accuracy)})")
     elif "latency" in info:
         lat = info["latency"]
         lines.append(
-            f"latency      {lat['median_ms']:.1f} ms median, measured on {lat['device']} "
+            f"latency      {lat['median_ms']:.1f} ms median, measured on {lat['device']} with {lat['backend']}/{lat['precision']} "
             f"({lat['repeats']} runs after {lat['warmup']} warm-up; min {lat['min_ms']:.1f}, "
             f"p10 {lat['p10_ms']:.1f}, p90 {lat['p90_ms']:.1f}; {lat['threads']} threads)"
         )

@@ -11,9 +11,13 @@ from __future__ import annotations
 import statistics
 import time
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    from ..deploy.runtime import Runtime
 
 
 @dataclass(frozen=True)
@@ -30,6 +34,8 @@ class LatencyReport:
     height: int
     width: int
     threads: int
+    backend: str = "eager"
+    precision: str = "fp32"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -46,8 +52,12 @@ def _percentile(sorted_values: list[float], q: float) -> float:
 
 
 def measure_latency(model: nn.Module, height: int, width: int, device: torch.device | str = "cpu",
-                    warmup: int = 3, repeats: int = 10) -> LatencyReport:
+                    warmup: int = 3, repeats: int = 10, runtime: Runtime | None = None) -> LatencyReport:
     """Median eval-mode forward time of ``model`` at ``height x width`` on ``device``.
+
+    ``runtime`` (default eager fp32) is the backend and precision it runs with
+    (:func:`fadnet_nas.deploy.prepare`); the first forward of a compiled or ONNX Runtime model,
+    which compiles or exports it, is never timed.
 
     >>> import fadnet_nas
     >>> model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
@@ -56,21 +66,27 @@ def measure_latency(model: nn.Module, height: int, width: int, device: torch.dev
     """
     if repeats < 1:
         raise ValueError("repeats must be >= 1")
+    from ..deploy.runtime import DEFAULT_RUNTIME, prepare
+
     device = torch.device(device)
+    runtime = runtime or DEFAULT_RUNTIME
     was_training = model.training
     model.eval().to(device)
     channels = getattr(getattr(model, "spec", None), "input_channels", 3)
+    runner = prepare(model, runtime, device) if hasattr(model, "spec") else model
+    if runtime.backend != "eager":
+        warmup = max(warmup, 1)
     left = torch.randn(1, channels, height, width, device=device)
     right = torch.randn(1, channels, height, width, device=device)
     times = []
     try:
         with torch.inference_mode():
             for _ in range(warmup):
-                model(left, right)
+                runner(left, right)
             _synchronize(device)
             for _ in range(repeats):
                 start = time.perf_counter()
-                model(left, right)
+                runner(left, right)
                 _synchronize(device)
                 times.append((time.perf_counter() - start) * 1e3)
     finally:
@@ -79,11 +95,12 @@ def measure_latency(model: nn.Module, height: int, width: int, device: torch.dev
     return LatencyReport(
         median_ms=statistics.median(ordered), min_ms=ordered[0], p10_ms=_percentile(ordered, 0.1),
         p90_ms=_percentile(ordered, 0.9), repeats=repeats, warmup=warmup, device=str(device),
-        height=height, width=width, threads=torch.get_num_threads(),
+        height=height, width=width, threads=torch.get_num_threads(), backend=runtime.backend, precision=runtime.precision,
     )
 
 
-def measure_peak_macs_per_s(device: torch.device | str = "cpu", size: int | None = None, repeats: int = 10) -> float:
+def measure_peak_macs_per_s(device: torch.device | str = "cpu", size: int | None = None, repeats: int = 10,
+                            dtype: torch.dtype = torch.float32) -> float:
     """The fastest fp32 matrix-multiply rate seen on ``device`` (multiply-accumulates per second).
 
     Used as the ceiling of a FLOP-based latency *lower bound* (MACs / peak): a convolution runs
@@ -95,8 +112,8 @@ def measure_peak_macs_per_s(device: torch.device | str = "cpu", size: int | None
     """
     device = torch.device(device)
     n = size or (4096 if device.type == "cuda" else 1024)
-    a = torch.randn(n, n, device=device)
-    b = torch.randn(n, n, device=device)
+    a = torch.randn(n, n, device=device, dtype=dtype)
+    b = torch.randn(n, n, device=device, dtype=dtype)
     previous = torch.backends.cuda.matmul.allow_tf32
     if device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32

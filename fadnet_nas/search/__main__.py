@@ -20,6 +20,7 @@ import optuna
 from .. import cli
 from ..cost import Target, resolve_device
 from ..data import build_dataset
+from ..deploy.runtime import check_runtime
 from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
@@ -60,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
                              out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
                              progress=True, json_output=True)
     cli.add_export_arguments(p)
+    cli.add_runtime_arguments(p, "candidates run: their latency is that backend's (a --device profile must have been "
+                                 "measured the same way; a space's precision choices replace --precision)")
     p.add_argument("--space", default="ratio-pairs", metavar="FILE",
                    help="search-space file, or the name of a bundled one (ratio-pairs)")
     p.add_argument("--trials", type=int, default=None,
@@ -126,13 +129,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     space = load_space(resolve_space_path(args.space))
     base = load_spec(space.base)
     target = resolve_device(args.device)
+    for precision in space.precisions or (args.precision,):
+        check_runtime(args.backend, precision, target.torch_device)
     label = target.label
     kind, supernet_path = parse_accuracy(args.accuracy)
     sampler = args.sampler
     feasible_grid = sampler == "auto" and kind == "supernet"
     if sampler == "auto":
         sampler = "tpe"
-    grid_points = math.prod(len(d.values()) for d in space.params.values())
+    grid_points = math.prod(len(d.values()) for d in space.params.values()) * len(space.precisions or (None,))
     trials = args.trials or (QUICK["trials"] if args.quick else grid_points if sampler == "grid" else DEFAULT_TRIALS)
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
     if trials < 1 or steps < 1 or args.supernet_steps < 1:
@@ -158,6 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         accuracy = ProxyAccuracy(proxy)
         constant = constant_epe(proxy, base.max_disp)
         tag = ""
+    if space.precisions or (args.backend, args.precision) != ("eager", "fp32"):  # latencies of another runtime
+        tag += f"-{args.backend}-{'+'.join(space.precisions or (args.precision,))}"
     name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}{tag}"
                                         + ("-quick" if args.quick else ""))
     settings = SearchSettings(args.budget_ms, label, resolution, space.name, accuracy.settings(), args.prune_factor)
@@ -174,8 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if kind == "supernet":
             study.set_user_attr("supernet_folder", str(accuracy.trained.folder.resolve()))
     if feasible_grid:
-        trials = args.trials or (min(QUICK["trials"], len(covered)) if args.quick else len(covered))
-        queued = _enqueue_pairs(study, covered[:trials])
+        per_pair = len(space.precisions or (None,))
+        trials = args.trials or (min(QUICK["trials"], len(covered) * per_pair) if args.quick else len(covered) * per_pair)
+        queued = _enqueue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
         if queued:
             report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
     elif created and sampler != "grid" and not args.no_published:
@@ -188,12 +196,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     scored_by = (f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else
                  f"proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size}")
-    report.say(f"study {name!r} in {args.storage}: {trials} trials ({sampler}), budget {args.budget_ms:g} ms on {label} "
+    runs_as = f"{args.backend}/{'+'.join(space.precisions or (args.precision,))}"
+    report.say(f"study {name!r} in {args.storage}: {trials} trials ({sampler}), budget {args.budget_ms:g} ms on {label} ({runs_as}) "
                f"at {resolution}, scored by the {scored_by} (a constant guess scores EPE "
                f"{study.user_attrs['proxy_constant_epe']:.3f})")
     objective = SearchObjective(space, base, args.budget_ms, target, args.height, args.width, proxy, storage,
                                 args.prune_factor, prefix, poll_s=min(2.0, float(args.heartbeat_interval)),
-                                log=report.say, accuracy=accuracy)
+                                log=report.say, accuracy=accuracy, backend=args.backend, precision=args.precision)
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
     weights = accuracy.weights if kind == "supernet" else None
     source = f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else None
@@ -202,14 +211,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_OK
 
 
-def _enqueue_pairs(study: optuna.Study, pairs: list[tuple[int, int]]) -> int:
-    """Queue the (E, D) pairs the study has not tried or queued yet (a resumed study queues nothing twice)."""
-    seen = {(t.params.get("encoder_ratio"), t.params.get("decoder_ratio")) for t in study.get_trials(deepcopy=False)}
-    seen |= {(t.system_attrs.get("fixed_params", {}).get("encoder_ratio"), t.system_attrs.get("fixed_params", {}).get("decoder_ratio"))
-             for t in study.get_trials(deepcopy=False)}
-    fresh = [p for p in pairs if p not in seen]
-    for e, d in fresh:
-        study.enqueue_trial({"encoder_ratio": e, "decoder_ratio": d}, user_attrs={"queued": "feasible-grid"})
+def _enqueue_pairs(study: optuna.Study, pairs: list[tuple[int, int]], precisions: tuple[str, ...] | None = None) -> int:
+    """Queue the (E, D) pairs (in each of ``precisions``, if the space searches them) the study has not tried or
+    queued yet (a resumed study queues nothing twice)."""
+    keys = ("encoder_ratio", "decoder_ratio", "precision")
+    trials = study.get_trials(deepcopy=False)
+    seen = {tuple(t.params.get(k) for k in keys) for t in trials}
+    seen |= {tuple(t.system_attrs.get("fixed_params", {}).get(k) for k in keys) for t in trials}
+    fresh = [(e, d, p) for e, d in pairs for p in (precisions or (None,)) if (e, d, p) not in seen]
+    for e, d, p in fresh:
+        params = {"encoder_ratio": e, "decoder_ratio": d, **({"precision": p} if p else {})}
+        study.enqueue_trial(params, user_attrs={"queued": "feasible-grid"})
     return len(fresh)
 
 
@@ -219,7 +231,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
     if args.supernet_max:
         pairs = pairs_up_to(space, base, args.supernet_max, "--supernet-max")
     else:
-        pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width)
+        pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width, args.backend, args.precision)
     if not pairs:
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
     quick = QUICK_SUPERNET if args.quick else {}

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 from torch import Tensor
 
 from ..cost import FlopBound, Target, latency_estimator, spec_costs
+from ..deploy.runtime import Runtime
 from ..errors import TrainingError, UsageError
 from ..evaluation import constant_guess
 from ..spec import SearchSpace, Spec, padded_size
@@ -40,7 +41,9 @@ class AccuracyEstimate(Protocol):
 
     def covers(self, spec: Spec) -> bool: ...
 
-    def score(self, spec: Spec) -> float: ...
+    def score(self, spec: Spec, precision: str = "fp32") -> float:
+        """Validation EPE of ``spec`` run (not trained) in ``precision``."""
+        ...
 
 
 @dataclass
@@ -62,8 +65,8 @@ class ProxyAccuracy:
     def covers(self, spec: Spec) -> bool:
         return True
 
-    def score(self, spec: Spec) -> float:
-        return proxy_epe(spec, self.proxy)
+    def score(self, spec: Spec, precision: str = "fp32") -> float:
+        return proxy_epe(spec, self.proxy, precision)
 
 
 @dataclass
@@ -107,17 +110,17 @@ class SupernetAccuracy:
         widest = self.trained.settings.widest
         return same_rest and spec.encoder_ratio <= widest[0] and spec.decoder_ratio <= widest[1]
 
-    def score(self, spec: Spec) -> float:
+    def score(self, spec: Spec, precision: str = "fp32") -> float:
         if not self.covers(spec):
             widest = self.trained.settings.widest
             raise TrainingError(f"E={spec.encoder_ratio} D={spec.decoder_ratio} is not a subnet of supernet "
                                 f"{self.trained.content_hash} (widths up to E={widest[0]} D={widest[1]}, one base spec)")
-        return self.scorer.score_ratios(spec.encoder_ratio, spec.decoder_ratio)
+        return self.scorer.score_ratios(spec.encoder_ratio, spec.decoder_ratio, precision)
 
 
 def ratio_pairs(space: SearchSpace, base: Spec) -> list[Pair]:
     """Every (E, D) of a space over the ratios only (a supernet covers nothing else)."""
-    others = sorted(set(space.params) - set(RATIO_KEYS))
+    others = sorted(set(space.params) - set(RATIO_KEYS))  # (a space's precision is not a param: scored per trial)
     if others:
         raise UsageError(f"--accuracy supernet: space {space.name!r} also searches {', '.join(others)}; a supernet "
                          "shares weights across ratios only: use --accuracy proxy for this space")
@@ -137,7 +140,7 @@ def pairs_up_to(space: SearchSpace, base: Spec, limit: str, option: str) -> list
 
 
 def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: float, height: int,
-                   width: int) -> list[Pair]:
+                   width: int, backend: str = "eager", precision: str = "fp32") -> list[Pair]:
     """The candidates a supernet must cover: every pair of the space that could meet the budget, fastest first.
 
     On a device profile that is the pairs its predicted latency puts within the budget. On a measured
@@ -145,7 +148,11 @@ def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: fl
     implementation beats) decides: a superset of the feasible pairs. Both grow with E and with D
     (every layer widens), so each row of E is priced upwards in D only until the budget is passed.
     """
-    estimator = latency_estimator(target) if target.is_profile else FlopBound(target)
+    precisions = space.precisions or (precision,)
+    if target.is_profile:  # the fastest precision the space may run a pair in decides
+        estimators = [latency_estimator(target, runtime=Runtime(backend, p)) for p in precisions]
+    else:
+        estimators = [FlopBound(target, precision="bf16" if "bf16" in precisions else "fp32")]
     run_size = padded_size(height, width)
     by_encoder: dict[int, list[int]] = {}
     for e, d in ratio_pairs(space, base):
@@ -155,7 +162,8 @@ def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: fl
         row = 0
         for d in sorted(by_encoder[e]):
             spec = base.replace(encoder_ratio=e, decoder_ratio=d)
-            latency = estimator.estimate(spec, height, width, spec_costs(spec, *run_size)).latency_ms
+            costs = spec_costs(spec, *run_size)
+            latency = min(e.estimate(spec, height, width, costs).latency_ms for e in estimators)
             if latency > budget_ms:
                 break
             within.append((latency, (e, d)))

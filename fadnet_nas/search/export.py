@@ -102,11 +102,12 @@ def feasible(trial: FrozenTrial) -> bool:
 
 
 def pareto_front(study: optuna.Study) -> list[FrozenTrial]:
-    """Feasible non-dominated COMPLETE trials, one per spec, fastest first."""
-    unique: dict[str, FrozenTrial] = {}
+    """Feasible non-dominated COMPLETE trials, one per spec and precision, fastest first."""
+    unique: dict[tuple[str, str], FrozenTrial] = {}
     for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
         if feasible(trial) and trial.values is not None:
-            unique.setdefault(trial.user_attrs.get("content_hash", str(trial.number)), trial)
+            key = (trial.user_attrs.get("content_hash", str(trial.number)), trial.user_attrs.get("precision", "fp32"))
+            unique.setdefault(key, trial)
     points = list(unique.values())
     front = [t for t in points if not any(
         o.values[0] <= t.values[0] and o.values[1] <= t.values[1] and tuple(o.values) != tuple(t.values)
@@ -208,7 +209,8 @@ def variants_manifest(study: optuna.Study, result: ExportResult, folder: Path) -
     def entry(e: ExportedSpec) -> dict:
         return {"name": e.name, "spec": e.path.relative_to(folder).as_posix(),
                 "weights": e.weights.relative_to(folder).as_posix() if e.weights else None,
-                "trial": e.trial.number, "epe": e.trial.values[0], "latency_ms": e.trial.values[1]}
+                "trial": e.trial.number, "epe": e.trial.values[0], "latency_ms": e.trial.values[1],
+                "backend": e.trial.user_attrs.get("backend", "eager"), "precision": e.trial.user_attrs.get("precision", "fp32")}
 
     def ratios(e: ExportedSpec) -> dict:
         spec = e.trial.user_attrs.get("spec", {})

@@ -29,6 +29,7 @@ also stored as ``gmacs``), ``params_m``, ``status`` and ``worker``. Its values a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import socket
@@ -43,6 +44,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, Trial, TrialState
 
 from ..cost import FlopBound, LatencyEstimator, Target, latency_estimator, spec_costs
+from ..deploy.runtime import Runtime
 from ..errors import CandidateFailed, TrainingError
 from ..model import build_model
 from ..spec import SearchSpace, Spec, padded_size
@@ -52,7 +54,8 @@ from .proxy import ProxyConfig
 
 CONSTRAINT_KEY = "latency_over_budget_ms"
 _COPIED_ATTRS = ("latency_ms", "latency_source", "device", "resolution", "gflops", "gmacs", "params_m",
-                 "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe", "accuracy_source", "supernet_hash")
+                 "latency_bound_ms", "latency_p10_ms", "latency_p90_ms", "epe", "accuracy_source", "supernet_hash",
+                 "backend", "precision")
 
 
 @dataclass
@@ -79,13 +82,32 @@ class SearchObjective:
     bound: FlopBound | None = None
     #: the accuracy estimate (default: the per-candidate training proxy of ``proxy``)
     accuracy: AccuracyEstimate | None = None
+    #: how candidates run (their latency is that backend's); the space's ``precision`` choices,
+    #: when it has them, replace ``precision`` trial by trial
+    backend: str = "eager"
+    precision: str = "fp32"
     _run_size: tuple[int, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.accuracy = self.accuracy or ProxyAccuracy(self.proxy)
-        self.estimator = self.estimator or latency_estimator(self.target)
+        self.estimator = self.estimator or latency_estimator(self.target, runtime=Runtime(self.backend, self.precision))
         self.bound = self.bound or FlopBound(self.target)
+        self._bf16_bound = FlopBound(self.target, precision="bf16")
         self._run_size = padded_size(self.height, self.width)
+        if self.target.is_profile:  # refuse now, not at the first bf16 trial
+            for precision in self.space.precisions or (self.precision,):
+                self.target.profile.require_runtime(Runtime(self.backend, precision))
+
+    def precision_for(self, trial: Trial) -> str:
+        if self.space.precisions:
+            return trial.suggest_categorical("precision", list(self.space.precisions))
+        return self.precision
+
+    def estimator_for(self, precision: str) -> LatencyEstimator:
+        runtime = Runtime(self.backend, precision)
+        if getattr(self.estimator, "runtime", runtime) == runtime:
+            return self.estimator
+        return dataclasses.replace(self.estimator, runtime=runtime)
 
     def _failed(self, trial: Trial, reason: str) -> NoReturn:
         """Record why ``trial`` could not be scored and fail it (the search goes on; see run_search)."""
@@ -114,8 +136,11 @@ class SearchObjective:
         """(a finished trial with this hash, an earlier RUNNING trial with it) in the study."""
         done = running = None
         key = self.accuracy.key
+        mine = (trial.user_attrs.get("backend", "eager"), trial.user_attrs.get("precision", "fp32"))
         for other in trial.study.get_trials(deepcopy=False):
             if other.number == trial.number or other.user_attrs.get("content_hash") != content_hash:
+                continue
+            if (other.user_attrs.get("backend", "eager"), other.user_attrs.get("precision", "fp32")) != mine:
                 continue
             if other.user_attrs.get("accuracy_key", "proxy") != key:  # scored by another estimate
                 continue
@@ -154,8 +179,11 @@ class SearchObjective:
     # the trial ---------------------------------------------------------------------------
     def __call__(self, trial: Trial) -> tuple[float, float]:
         spec = self.spec_for(trial)
+        precision = self.precision_for(trial)
         content_hash = spec.content_hash
-        trial.set_user_attr("content_hash", content_hash)  # first: other workers look for it
+        trial.set_user_attr("backend", self.backend)
+        trial.set_user_attr("precision", precision)
+        trial.set_user_attr("content_hash", content_hash)  # after the runtime: other workers look for both
         trial.set_user_attr("accuracy_key", self.accuracy.key)
         trial.set_user_attr("accuracy_source", self.accuracy.source)
         if self.accuracy.source == "supernet":
@@ -169,7 +197,7 @@ class SearchObjective:
         costs = spec_costs(spec, *self._run_size)
         with torch.device("meta"):  # shapes only: no memory, no initialisation cost
             params = sum(p.numel() for p in build_model(spec).parameters())
-        bound = self.bound.estimate(spec, self.height, self.width, costs)
+        bound = (self._bf16_bound if precision == "bf16" else self.bound).estimate(spec, self.height, self.width, costs)
         trial.set_user_attr("resolution", f"{self.height}x{self.width}")
         trial.set_user_attr("gflops", costs.macs / 1e9)
         trial.set_user_attr("gmacs", costs.macs / 1e9)
@@ -187,7 +215,7 @@ class SearchObjective:
                      f"budget; recorded without measuring or training (pruned)")
             raise optuna.TrialPruned("over budget (FLOP bound)")
 
-        latency = self.estimator.estimate(spec, self.height, self.width, costs)
+        latency = self.estimator_for(precision).estimate(spec, self.height, self.width, costs)
         trial.set_user_attr("latency_ms", latency.latency_ms)
         trial.set_user_attr("latency_source", latency.source)
         trial.set_user_attr("device", latency.device)
@@ -211,7 +239,7 @@ class SearchObjective:
         source = self.accuracy.source
         trial.set_user_attr("status", "training" if source == "proxy" else "scoring")
         try:
-            epe = self.accuracy.score(spec)
+            epe = self.accuracy.score(spec, precision)
         except TrainingError as exc:
             self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy {source} could not score it: {exc}")
         if not math.isfinite(epe):

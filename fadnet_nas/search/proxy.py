@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..data import train_and_val
+from ..deploy.runtime import Runtime, prepare
 from ..evaluation import constant_guess, evaluate
 from ..spec import Spec
 from ..training import TrainConfig, Trainer, load_schedule
@@ -49,8 +50,10 @@ def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
     return constant_guess(val, config.data.split(":")[0], max_disp, config.val_samples).epe
 
 
-def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
+def proxy_epe(spec: Spec, config: ProxyConfig, precision: str = "fp32") -> float:
     """Validation EPE of ``spec`` after ``config.steps`` training steps (the schedule scaled to them).
+
+    Training is in fp32; the validation forward runs in ``precision``.
 
     >>> import fadnet_nas
     >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
@@ -65,6 +68,9 @@ def proxy_epe(spec: Spec, config: ProxyConfig) -> float:
                                data_name=config.data.split(":")[0])
     trainer = Trainer(train_config, train, None)
     trainer.run()
-    result = evaluate(trainer.module, val, train_config.data_name, trainer.device, spec.max_disp,
+    model = trainer.module
+    if precision != "fp32":
+        model = prepare(model.eval(), Runtime("eager", precision), trainer.device)
+    result = evaluate(model, val, train_config.data_name, trainer.device, spec.max_disp,
                       max_samples=config.val_samples)
     return float(result.all.epe)

@@ -99,7 +99,9 @@ def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samp
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
     if name == "grid":
-        grid = {key: list(domain.values()) for key, domain in space.params.items()}
+        grid: dict[str, list] = {key: list(domain.values()) for key, domain in space.params.items()}
+        if space.precisions:
+            grid["precision"] = list(space.precisions)
         return optuna.samplers.GridSampler(grid, seed=seed)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=8)

@@ -8,6 +8,11 @@ range or a list of choices::
     params:
       encoder_ratio: {low: 1, high: 16}
       decoder_ratio: {choices: [1, 2, 4, 8, 16]}
+      precision: {choices: [fp32, bf16]}    # optional: the arithmetic a candidate runs in
+
+``precision`` is not a spec field but how the candidate is deployed: the search measures its
+latency and makes its accuracy estimate in that precision (see :mod:`fadnet_nas.deploy.runtime`),
+so one front can hold a bf16 FADNet-M beside an fp32 FADNet-S.
 
 A spec may name a space (``space: ratio-pairs.yaml``); its ratios must then lie inside it.
 """
@@ -24,6 +29,9 @@ from ..files import Fields, read_yaml
 from ..files.resources import BundledFiles
 
 RATIO_PARAMS = ("encoder_ratio", "decoder_ratio")
+#: The non-spec dimension a space may search, and the values it may take.
+PRECISION_PARAM = "precision"
+PRECISION_CHOICES = ("fp32", "bf16")
 #: The largest encoder or decoder ratio a spec or a space may name: 4x the largest published one.
 MAX_RATIO = 64
 
@@ -61,6 +69,8 @@ class SearchSpace:
     base: Path
     params: Mapping[str, IntDomain]
     source: str = "<space>"
+    #: the precisions searched (``precision: {choices: [...]}``), or None: the command's --precision
+    precisions: tuple[str, ...] | None = None
 
     def ratio_problem(self, encoder_ratio: int, decoder_ratio: int) -> str | None:
         """Why these ratios fall outside the space, or ``None`` if they are inside."""
@@ -137,11 +147,25 @@ def load_space(path: str | Path) -> SearchSpace:
     if not isinstance(params, Mapping) or not params:
         raise fields.fail("params", "expected a mapping of searched fields")
     domains = {}
+    precisions = None
     for key, raw in params.items():
+        if key == PRECISION_PARAM:
+            precisions = _precisions(fields.at("params"), raw)
+            continue
         if key not in RATIO_PARAMS:
-            raise fields.at("params").fail(str(key), f"not a searchable field (searchable: {list(RATIO_PARAMS)})")
+            raise fields.at("params").fail(str(key), "not a searchable field (searchable: "
+                                                     f"{[*RATIO_PARAMS, PRECISION_PARAM]})")
         domains[key] = _domain(fields.at("params"), key, raw)
-    return SearchSpace(name=str(name), base=path.parent / base, params=domains, source=str(path))
+    return SearchSpace(name=str(name), base=path.parent / base, params=domains, source=str(path), precisions=precisions)
+
+
+def _precisions(fields: Fields, raw: Any) -> tuple[str, ...]:
+    if not isinstance(raw, Mapping) or set(raw) != {"choices"} or not isinstance(raw["choices"], list) or not raw["choices"]:
+        raise fields.fail(PRECISION_PARAM, f"expected {{choices: [...]}} with some of {list(PRECISION_CHOICES)}")
+    for value in raw["choices"]:
+        if value not in PRECISION_CHOICES:
+            raise fields.at(PRECISION_PARAM).fail("choices", f"{value!r} is not one of {list(PRECISION_CHOICES)}")
+    return tuple(p for p in PRECISION_CHOICES if p in raw["choices"])
 
 
 def search_space(name: str) -> SearchSpace:

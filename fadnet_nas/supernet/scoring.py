@@ -16,6 +16,7 @@ from torch import Tensor, nn
 from torch.utils.data import Dataset
 
 from ..data import TrainTransform
+from ..deploy.runtime import Runtime, prepare
 from ..evaluation import evaluate
 from ..training.trainer import _mix
 from .slicing import Supernet
@@ -68,18 +69,21 @@ class SupernetScorer:
     data_name: str = "synthetic"
     device: str = "cpu"
     val_samples: int | None = None
-    cache: dict[tuple[int, int], float] = field(default_factory=dict)
+    cache: dict[tuple[int, int, str], float] = field(default_factory=dict)
 
     def subnet(self, encoder_ratio: int, decoder_ratio: int, name: str | None = None) -> nn.Module:
         """The extracted subnet with recalibrated BN statistics, in eval mode."""
         model = self.supernet.extract(encoder_ratio, decoder_ratio, name).to(self.device)
         return recalibrate_bn(model, self.calibration, self.device).eval()
 
-    def score_ratios(self, encoder_ratio: int, decoder_ratio: int) -> float:
-        pair = (encoder_ratio, decoder_ratio)
-        if pair not in self.cache:
-            model = self.subnet(*pair)
+    def score_ratios(self, encoder_ratio: int, decoder_ratio: int, precision: str = "fp32") -> float:
+        """Validation EPE of subnet (E, D), run in ``precision`` (eager PyTorch)."""
+        key = (encoder_ratio, decoder_ratio, precision)
+        if key not in self.cache:
+            model = self.subnet(encoder_ratio, decoder_ratio)
+            if precision != "fp32":
+                model = prepare(model, Runtime("eager", precision), self.device)
             result = evaluate(model, self.val_data, self.data_name, self.device, self.supernet.spec.max_disp,
                               max_samples=self.val_samples)
-            self.cache[pair] = float(result.all.epe)
-        return self.cache[pair]
+            self.cache[key] = float(result.all.epe)
+        return self.cache[key]
