@@ -23,8 +23,9 @@ lint: install
 test: lint
 	$(PY) -m pytest -q
 
+# make bench RELEASED=/path/to/FADNet-PP adds the released code's column (a checkout of HKBU-HPML/FADNet-PP)
 bench: install
-	$(PY) benchmarks/bench_inference.py
+	$(PY) benchmarks/bench_inference.py $(if $(RELEASED),--released $(RELEASED),)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

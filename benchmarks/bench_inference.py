@@ -1,7 +1,7 @@
 """Inference speed of the published variants: the released FADNet++ code and every backend x precision.
 
-For each variant, in one process and timed alternately (median of ``--repeats`` after
-``--warmup``), batch 1, ``torch.inference_mode``, at 576x960 by default:
+For each variant, in one process and timed alternately in a rotating order (median of
+``--repeats`` after ``--warmup``), batch 1, ``torch.inference_mode``, at 576x960 by default:
 
 - ``released``: the released model definition (``networks/FADNet.py`` of a checkout of
   https://github.com/HKBU-HPML/FADNet-PP, given with ``--released``; nothing of it is copied
@@ -42,7 +42,7 @@ from fadnet_nas.deploy import Runtime, prepare, tune_cpu_allocator
 RUNTIMES = ("eager/fp32", "compiled/fp32", "onnxruntime/fp32", "eager/bf16", "compiled/bf16")
 
 
-def load_released(folder: Path):  # noqa: ANN201 - the released FADNet class
+def load_released(folder: Path):
     """The released ``FADNet`` class, imported without its package ``__init__`` (which needs CUDA extensions)."""
     if not (folder / "networks" / "FADNet.py").is_file():
         raise SystemExit(f"--released {folder}: no networks/FADNet.py there (a checkout of HKBU-HPML/FADNet-PP)")
@@ -106,18 +106,21 @@ def main() -> None:
         macs = fvcore_macs(ours, args.height, args.width).macs
         left, right = torch.randn(1, 3, args.height, args.width), torch.randn(1, 3, args.height, args.width)
         both = torch.cat((left, right), 1)
-        runners = {"released": (lambda: released(both)[1]) if released is not None else None}
+        runners = {"released": (lambda m=released, x=both: m(x)[1]) if released is not None else None}
         for runtime in runtimes:
             runner = prepare(ours, runtime)
-            runners[runtime.label] = (lambda r=runner: r(left, right))
+            runners[runtime.label] = (lambda r=runner, a=left, b=right: r(a, b))
         runners = {k: v for k, v in runners.items() if v is not None}
         times: dict[str, list[float]] = {k: [] for k in runners}
         outputs: dict[str, torch.Tensor] = {}
         with torch.inference_mode():
             for label, run in runners.items():  # first calls compile / export: not timed
                 outputs[label] = run()
+            labels = list(runners)
             for i in range(args.warmup + args.repeats):
-                for label, run in runners.items():
+                shift = i % len(labels)  # a rotating order: no runtime always follows the same one
+                for label in labels[shift:] + labels[:shift]:
+                    run = runners[label]
                     start = time.perf_counter()
                     run()
                     if i >= args.warmup:

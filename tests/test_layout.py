@@ -141,18 +141,20 @@ def _options(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
 
 # what each command has of the shared vocabulary (export prices nothing and runs no network)
 VOCABULARY = {
-    "info": {"size", "device", "json"},
+    "info": {"size", "device", "json", "runtime"},
     "train": {"size", "device", "out", "progress", "json"},
-    "evaluate": {"size", "device", "progress", "json"},
-    "predict": {"size", "device", "out", "json"},
-    "search": {"size", "device", "out", "progress", "json"},
+    "evaluate": {"size", "device", "progress", "json", "runtime"},
+    "predict": {"size", "device", "out", "json", "runtime"},
+    "search": {"size", "device", "out", "progress", "json", "runtime"},
     "export": {"out", "json"},
-    "profile": {"size", "device", "out", "progress", "json"},
+    "profile": {"size", "device", "out", "progress", "json", "runtime"},
     "data": {"size", "out", "json"},
     "supernet": {"size", "device", "progress", "json"},
+    "deploy": {"size", "out", "json"},
 }
+# (deploy has a --precision of its own: the exported graph's float type, fp32 or fp16)
 SPELLING = {"size": ("--height", "--width"), "device": ("--device",), "out": ("-o", "--out"),
-            "progress": ("--no-progress",), "json": ("--json",)}
+            "progress": ("--no-progress",), "json": ("--json",), "runtime": ("--backend",)}
 OLD_SPELLINGS = ("--size", "--synthetic-size", "--output", "--output-dir", "--quiet")
 
 

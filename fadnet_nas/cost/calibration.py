@@ -87,7 +87,7 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
         del model
         details = {"repeats": repeats, "warmup": warmup, "min_ms": round(report.min_ms, 4),
                    "p90_ms": round(report.p90_ms, 4), "threads": report.threads, "torch_device": str(device),
-                   "backend": runtime.backend, "precision": runtime.precision, "torch": torch.__version__}
+                   "backend": runtime.backend, "precision": runtime.precision, "torch": str(torch.__version__)}
         points.append(LatencyPoint(spec, height, width, report.median_ms,
                                    "python -m fadnet_nas.profile (median of eval-mode forwards, fadnet_nas.cost.timing)",
                                    today, description, details))

@@ -104,5 +104,7 @@ def ort_session(path: str | os.PathLike, device: torch.device | str = "cpu", thr
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.intra_op_num_threads = threads or torch.get_num_threads()
     options.log_severity_level = 3
+    # no busy-waiting between runs: a spinning pool steals the cores from whatever runs next in the process
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     providers = ["CUDAExecutionProvider"] if torch.device(device).type == "cuda" else []
     return ort.InferenceSession(str(path), options, providers=[*providers, "CPUExecutionProvider"])

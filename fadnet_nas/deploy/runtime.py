@@ -136,7 +136,10 @@ class Runner(nn.Module):
             self.inner: nn.Module | None = inner.to(device)
         elif runtime.backend == "compiled":
             folded = inference_copy(model, self.dtype).to(device)
-            self.inner = torch.compile(folded, dynamic=False, options={"freezing": True})
+            # freezing (weights as constants: oneDNN prepacking, fused conv + bias + activation) is set around
+            # every call, not passed as torch.compile(options=...): compilation happens at the first call
+            # (and at a new input size), and the options dict was measured not to reach it there
+            self.inner = torch.compile(folded, dynamic=False)
         else:
             self.folded = inference_copy(model).to("cpu")
             self.folded.cunet.standard_ops = True
@@ -161,6 +164,11 @@ class Runner(nn.Module):
             session = self._session(left.shape[0], left.shape[2], left.shape[3])
             feed = {"left": left.float().contiguous().cpu().numpy(), "right": right.float().contiguous().cpu().numpy()}
             return torch.from_numpy(session.run(None, feed)[0]).to(left.device)
+        if self.runtime.backend == "compiled":
+            import torch._inductor.config as inductor_config
+
+            with inductor_config.patch(freezing=True):
+                return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
         return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
 
 

@@ -90,8 +90,9 @@ class FADNet(nn.Module):
         # grid_sample returns NCHW whatever its input's layout: give it the model's, so that the
         # concatenation below is one layout (an NCHW RB-NetS input made its full-resolution
         # layers 6x slower on CPU)
-        # in fp32 whatever the model's precision: CPU grid_sample gives NaN in bfloat16
-        warped = warp_right_to_left(right.float(), disparity.float()).to(right.dtype)
+        # at least fp32 whatever the model's precision: CPU grid_sample gives NaN in bfloat16
+        wide = torch.promote_types(right.dtype, torch.float32)
+        warped = warp_right_to_left(right.to(wide), disparity.to(wide)).to(right.dtype)
         warped = warped.contiguous(memory_format=self.memory_format)
         error = torch.sqrt(torch.sum((left - warped) ** 2, dim=1, keepdim=True) + 1e-8)
         fmt = self.memory_format

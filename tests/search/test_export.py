@@ -191,10 +191,10 @@ def test_the_manifest_lists_best_and_variants_relative_to_its_folder(tmp_path):
     assert manifest == {
         "study": "s", "storage_hint": None,
         "best": {"name": "agx-46ms-best", "spec": "best.yaml", "weights": "best.pth", "trial": 3, "epe": 3.5,
-                 "latency_ms": 45.0},
+                 "latency_ms": 45.0, "backend": "eager", "precision": "fp32"},
         "variants": [
             {"name": f"agx-46ms-{s}", "spec": f"agx-46ms-{s}.yaml", "weights": f"agx-46ms-{s}.pth", "trial": n,
-             "epe": epe, "latency_ms": ms, "encoder_ratio": e, "decoder_ratio": d}
+             "epe": epe, "latency_ms": ms, "backend": "eager", "precision": "fp32", "encoder_ratio": e, "decoder_ratio": d}
             for s, n, epe, ms, e, d in [("t", 0, 5.0, 39.3, 1, 1), ("m", 1, 4.0, 43.5, 2, 1), ("++", 3, 3.5, 45.0, 1, 2)]],
     }
     for entry in [manifest["best"], *manifest["variants"]]:  # every file it names is there, beside it

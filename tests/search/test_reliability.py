@@ -32,7 +32,7 @@ def _one_error_line(err: str) -> str:
 
 @pytest.mark.parametrize("failure", ["nan", "diverges"])
 def test_a_search_whose_candidates_all_fail_stops_with_the_reason(tmp_path, monkeypatch, capsys, failure):
-    def proxy(spec, config):
+    def proxy(spec, config, precision="fp32"):
         if failure == "diverges":
             raise TrainingError("non-finite loss (nan) at round 1, epoch 1, step 1; stopped, nothing was saved")
         return math.nan
@@ -102,7 +102,7 @@ def test_exporting_an_unknown_study_creates_nothing(tmp_path, capsys):
 
 
 def test_ctrl_c_during_a_search_is_one_line_without_optunas_traceback(tmp_path, monkeypatch, capfd):
-    def interrupted(spec, config):
+    def interrupted(spec, config, precision="fp32"):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(accuracy_module, "proxy_epe", interrupted)

@@ -353,3 +353,43 @@ def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_a
     code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--study-name",
                                             study.study_name, "--out", str(tmp_path / "again")])
     assert code == 0 and (tmp_path / "again" / "best.pth").is_file()
+
+
+def test_search_measures_candidates_with_the_onnxruntime_backend(tmp_path):
+    args = ["--quick", "--budget-ms", "1e5", "--device", "cpu", "--backend", "onnxruntime", "--height", "64", "--width", "128",
+            "--space", str(_space(tmp_path, encoder=(1, 2), decoder=(1,))), "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}",
+            "--out", str(tmp_path / "out"), "--no-progress", "--study-name", "s", "--sampler", "grid", "--trials", "2",
+            "--accuracy", "proxy"]
+    assert fadnet_nas.cli.run(search_main, args) == 0
+    trials = _study(tmp_path).trials
+    assert len(trials) == 2
+    for t in trials:
+        assert t.user_attrs["backend"] == "onnxruntime" and t.user_attrs["precision"] == "fp32"
+        assert t.user_attrs["latency_source"] == "measured" and t.user_attrs["latency_ms"] > 0
+
+
+def test_a_space_may_search_precision(tmp_path):
+    space = _space(tmp_path, encoder=(1,), decoder=(1, 2))
+    space.write_text(space.read_text() + "  precision: {choices: [fp32, bf16]}\n")
+    args = ["--quick", "--budget-ms", "1e5", "--device", "cpu", "--height", "64", "--width", "128", "--space", str(space),
+            "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--out", str(tmp_path / "out"), "--no-progress",
+            "--study-name", "s", "--trials", "4"]
+    assert fadnet_nas.cli.run(search_main, args) == 0
+    trials = [t for t in _study(tmp_path).trials if t.state == optuna.trial.TrialState.COMPLETE]
+    runs = {(t.params["decoder_ratio"], t.params["precision"]) for t in trials}
+    assert runs == {(1, "fp32"), (1, "bf16"), (2, "fp32"), (2, "bf16")}  # every pair in each precision, scored
+    assert all(t.user_attrs["precision"] == t.params["precision"] and t.user_attrs["accuracy_source"] == "supernet"
+               for t in trials)
+    # bf16 runs the same weights at another precision: a different (not identical) score of the same subnet
+    epe = {(t.params["decoder_ratio"], t.params["precision"]): t.values[0] for t in trials}
+    assert epe[(1, "fp32")] != epe[(1, "bf16")]
+    manifest = json.loads((tmp_path / "out" / "variants.json").read_text())
+    assert all(v["precision"] in ("fp32", "bf16") and v["backend"] == "eager" for v in manifest["variants"])
+
+
+def test_a_precision_space_refuses_a_profile_of_another_precision(tmp_path, capsys):
+    space = _space(tmp_path)
+    space.write_text(space.read_text() + "  precision: {choices: [fp32, bf16]}\n")
+    code, _ = _search(tmp_path, space=space)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and "eager/bf16" in err[0]
