@@ -1,55 +1,98 @@
-"""How well a measured device profile predicts specs it was not fitted on, on this CPU.
+"""How well a measured device profile predicts specs it was not calibrated on, on this CPU.
 
-Calibrates the per-layer latency model (:mod:`fadnet_nas.cost.profiles`) on a few ratio pairs of
-FADNet-S measured here, then measures at least 20 other random (E, D) pairs and compares
-each with the profile's prediction: the MAPE and every spec's error. A reduced resolution
-keeps it to a few minutes on a 2-core machine; the profile is written to ``--output``.
+Builds a profile with ``profile_device`` (the code path of ``python -m fadnet_nas.profile``; by default
+the kernel-level model of :mod:`fadnet_nas.cost.kernels` on its default calibration set) at each
+``--sizes`` resolution, then measures ``--holdout`` other random (E, D) pairs in 1..``--max-ratio``
+(median of ``--rounds`` interleaved rounds) and compares each with the profile's prediction.
+Reports, per resolution: the profile's build time, the mean absolute and the worst held-out error,
+and every spec's error; ``--json`` keeps them.
 
-    python benchmarks/bench_profile_cpu.py [--height 192 --width 320] [--holdout 20] [--repeats 5] [--threads 1]
+    python benchmarks/bench_profile_cpu.py [--sizes 384x768,576x960] [--holdout 20] [--threads 1] [--model roofline]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
+from pathlib import Path
 
 import torch
 
 import fadnet_nas
-from fadnet_nas.cost.calibration import format_report, holdout_pairs, parse_ratio_pairs, profile_device
+from fadnet_nas.cost.calibration import (
+    DEFAULT_CALIBRATION,
+    KERNEL_CALIBRATION,
+    format_report,
+    holdout_pairs,
+    measure_points,
+    parse_ratio_pairs,
+    profile_device,
+)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--height", type=int, default=192)
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--calibration", default="1:1,4:4,16:16,2:12,12:2")
+    p.add_argument("--sizes", default="384x768,576x960")
+    p.add_argument("--model", choices=["kernel", "roofline"], default="kernel")
+    p.add_argument("--calibration", default=None, help="E:D pairs (default: the model's own default set)")
     p.add_argument("--holdout", type=int, default=20)
+    p.add_argument("--max-ratio", type=int, default=12, help="held-out E and D are drawn from 1..this")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--output", default="/tmp/bench-cpu-profile.yaml")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds of held-out measurements (median)")
+    p.add_argument("--output", default="/tmp/bench-cpu-profile-{size}.yaml")
+    p.add_argument("--json", type=Path, default=None)
     p.add_argument("--threads", type=int, default=1,
-                   help="torch threads; 1 by default: on a shared machine, more threads than free cores "
-                        "stall every parallel region and the timings say more about the neighbours than the model")
+                   help="torch threads; 1 by default: on this shared 2-core VM, 2-thread timings of the same spec "
+                        "moved by 30 %% within minutes (1-thread ones by 3 %%), more than any model's error")
     args = p.parse_args()
     torch.set_grad_enabled(False)
     torch.set_num_threads(args.threads)
-    calibration = parse_ratio_pairs(args.calibration)
-    holdout = holdout_pairs(args.holdout, calibration, args.seed)
-    start = time.perf_counter()
-    profile = profile_device("bench-cpu", fadnet_nas.variant("fadnet-s"), calibration, holdout, args.height,
-                             args.width, torch.device("cpu"), args.warmup, args.repeats,
-                             created_by="benchmarks/bench_profile_cpu.py")
-    profile.dump(args.output)
-    print(format_report(profile))
-    errors = [abs(r["error"]) * 100 for r in profile.holdout]
-    print(f"\n{len(calibration)} calibration specs, {len(holdout)} held-out specs at {args.height}x{args.width}, "
-          f"{args.repeats} repeats after {args.warmup} warm-up, {torch.get_num_threads()} threads; "
-          f"{time.perf_counter() - start:.0f} s")
-    print(f"held-out MAPE {statistics.mean(errors):.1f} %, median abs error {statistics.median(errors):.1f} %, "
-          f"max {max(errors):.1f} %; profile written to {args.output}")
+    kernel = args.model == "kernel"
+    calibration = parse_ratio_pairs(args.calibration or (KERNEL_CALIBRATION if kernel else DEFAULT_CALIBRATION))
+    holdout = holdout_pairs(args.holdout, calibration, args.seed, max_ratio=args.max_ratio)
+    results = {"model": args.model, "threads": args.threads, "torch": str(torch.__version__), "sizes": {}}
+    summary = []
+    for size in args.sizes.split(","):
+        height, width = (int(v) for v in size.split("x"))
+        start = time.perf_counter()
+        profile = profile_device("bench-cpu", fadnet_nas.variant("fadnet-s"), calibration, [], height, width,
+                                 torch.device("cpu"), args.warmup, args.repeats, created_by="benchmarks/bench_profile_cpu.py",
+                                 progress=False, kernel_level=kernel)
+        build_s = time.perf_counter() - start
+        # the truth is measured in --rounds interleaved rounds, median over rounds: a burst of the VM's
+        # neighbours that spans one spec's repeats is outvoted by the other rounds
+        rounds = [measure_points(fadnet_nas.variant("fadnet-s"), holdout, height, width, torch.device("cpu"), args.warmup,
+                                 args.repeats, progress=False, label="held-out") for _ in range(args.rounds)]
+        rows = []
+        for points in zip(*rounds):
+            spec = points[0].spec
+            measured = statistics.median(p.latency_ms for p in points)
+            predicted = profile.predict_ms(spec, height, width)
+            rows.append({"encoder_ratio": spec.encoder_ratio, "decoder_ratio": spec.decoder_ratio,
+                         "measured_ms": measured, "rounds_ms": [p.latency_ms for p in points], "predicted_ms": predicted,
+                         "error": predicted / measured - 1.0})
+        profile.dump(args.output.format(size=size))
+        print(format_report(profile))
+        for r in rows:
+            print(f"  held E={r['encoder_ratio']:<2} D={r['decoder_ratio']:<2} measured {r['measured_ms']:8.1f} ms  "
+                  f"predicted {r['predicted_ms']:8.1f} ms ({100 * r['error']:+.1f} %)")
+        errors = [abs(r["error"]) * 100 for r in rows]
+        line = (f"{size}: profile built in {build_s:.0f} s on {len(calibration)} specs; {len(rows)} held-out specs: "
+                f"mean absolute error {statistics.mean(errors):.1f} %, worst {max(errors):.1f} %")
+        print(line, flush=True)
+        summary.append(line)
+        results["sizes"][size] = {"build_s": build_s, "calibration": calibration, "holdout": rows,
+                                  "mae_percent": statistics.mean(errors), "worst_percent": max(errors)}
+    print("\n" + "\n".join(summary))
+    print(f"({args.model} model, {args.threads} thread(s), {args.repeats} repeats after {args.warmup} warm-up; held-out "
+          f"truth: median of {args.rounds} interleaved rounds)")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2, default=list) + "\n")
 
 
 if __name__ == "__main__":

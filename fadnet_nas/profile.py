@@ -25,7 +25,7 @@ import torch
 
 from . import cli
 from .cost import resolve_device
-from .cost.calibration import DEFAULT_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
+from .cost.calibration import DEFAULT_CALIBRATION, KERNEL_CALIBRATION, format_report, holdout_pairs, parse_ratio_pairs, profile_device
 from .cost.profiles import PROFILES
 from .deploy.runtime import check_runtime
 from .errors import EXIT_OK, UsageError
@@ -44,7 +44,15 @@ def build_parser() -> argparse.ArgumentParser:
     cli.add_deprecated_alias(p, "--output-dir", "-o/--out", "out")
     cli.add_runtime_arguments(p, "the specs are timed (the profile then serves that backend and precision only)")
     p.add_argument("--name", help="profile name (what info --device prints)")
-    p.add_argument("--calibration", default=DEFAULT_CALIBRATION, help="E:D ratio pairs to fit on")
+    p.add_argument("--model", choices=["auto", "kernel", "roofline"], default="auto",
+                   help="kernel: time every kernel of the calibration forwards and fit one predictor per kernel type "
+                        "(eager backends); roofline: the three-number per-layer roofline only; auto: kernel on eager, "
+                        "else roofline")
+    p.add_argument("--calibration", default=None,
+                   help=f"E:D ratio pairs to fit on (default: {KERNEL_CALIBRATION} for the kernel model, "
+                        f"{DEFAULT_CALIBRATION} for the roofline)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads to time with (default: torch's); the profile records it and is only valid so")
     p.add_argument("--holdout", type=int, default=5, help="random held-out E:D pairs to measure and predict (0: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the held-out pairs")
     p.add_argument("--warmup", type=int, default=3, help="untimed forwards per spec")
@@ -81,14 +89,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     runtime = check_runtime(args.backend, args.precision, device)
     height, width = padded_size(*check_size(args.height, args.width))
     base = resolve_spec(args.spec)
-    calibration = parse_ratio_pairs(args.calibration)
+    kernel_level = args.model == "kernel" or (args.model == "auto" and runtime.backend == "eager")
+    if args.threads is not None:
+        if args.threads < 1:
+            raise UsageError(f"--threads: must be at least 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    calibration = parse_ratio_pairs(args.calibration or (KERNEL_CALIBRATION if kernel_level else DEFAULT_CALIBRATION))
     if len(calibration) < 2:
         raise UsageError("--calibration: give at least 2 E:D pairs")
     holdout = holdout_pairs(args.holdout, calibration, args.seed)
     command = "python -m fadnet_nas.profile " + " ".join(sys.argv[1:] if argv is None else argv)
     torch.set_grad_enabled(False)
     profile = profile_device(args.name, base, calibration, holdout, height, width, device, args.warmup,
-                             args.repeats, args.balance, command, progress=not args.no_progress, runtime=runtime)
+                             args.repeats, args.balance, command, progress=not args.no_progress, runtime=runtime,
+                             kernel_level=kernel_level)
     profile.dump(args.out)
     report.say(format_report(profile))
     report.say(f"wrote {args.out}")

@@ -8,6 +8,7 @@ the model predicts them. ``python -m fadnet_nas.profile`` is its command.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import platform
 import sys
@@ -17,14 +18,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..deploy.runtime import DEFAULT_RUNTIME, Runtime
+from ..deploy.runtime import DEFAULT_RUNTIME, Runtime, prepare
 from ..errors import UsageError
 from ..model import build_model
 from ..spec import Spec
+from .kernels import KernelLatencyModel, timed_kernels
 from .profiles import DeviceProfile, LatencyPoint, calibrate, mape
 from .timing import measure_latency
 
 DEFAULT_CALIBRATION = "1:1,2:1,4:4,8:8,16:16,2:8,8:2"
+#: The kernel-level model's default: 16 pairs spread over E, D in 1..12 (with the staircase in mind:
+#: both sides of every 16-channel block of the full-resolution decoder) and the largest published one.
+KERNEL_CALIBRATION = "1:1,2:1,1:3,3:2,4:4,6:3,2:8,8:2,8:8,12:6,5:12,12:12,1:10,10:1,3:7,7:11,16:16"
+#: in-graph forwards per calibration spec whose per-kernel medians are the samples
+KERNEL_REPEATS = 3
 #: With fewer than 3 calibration points the balance P/B gets this prior (MACs/byte, sigma).
 FALLBACK_BALANCE_PRIOR = (10.0, float(np.log(4.0)))
 
@@ -71,7 +78,7 @@ def describe_device(device: torch.device) -> str:
 
 def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, width: int, device: torch.device,
                    warmup: int = 3, repeats: int = 10, progress: bool = True, label: str = "measuring",
-                   runtime: Runtime = DEFAULT_RUNTIME) -> list[LatencyPoint]:
+                   runtime: Runtime = DEFAULT_RUNTIME, kernels: list | None = None) -> list[LatencyPoint]:
     """Time ``base`` with each (E, D) in ``pairs``: one :class:`LatencyPoint` each."""
     from tqdm import tqdm
 
@@ -83,6 +90,9 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
     points = []
     for spec in tqdm(specs, desc=label, unit="spec", disable=not progress, file=sys.stderr):
         model = build_model(spec)
+        if kernels is not None:  # the kernel-level model's samples: every operator timed in the graph
+            kernels.append(timed_kernels(prepare(model, runtime, device), height, width, device, KERNEL_REPEATS, 1,
+                                         runtime.dtype))
         report = measure_latency(model, height, width, device, warmup=warmup, repeats=repeats, runtime=runtime)
         del model
         details = {"repeats": repeats, "warmup": warmup, "min_ms": round(report.min_ms, 4),
@@ -97,25 +107,40 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
 def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]], holdout: Sequence[tuple[int, int]],
                    height: int, width: int, device: torch.device, warmup: int = 3, repeats: int = 10,
                    balance: float | None = None, created_by: str = "", progress: bool = True,
-                   runtime: Runtime = DEFAULT_RUNTIME) -> DeviceProfile:
-    """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile."""
-    points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration", runtime)
+                   runtime: Runtime = DEFAULT_RUNTIME, kernel_level: bool = True) -> DeviceProfile:
+    """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile.
+
+    ``kernel_level`` (eager backends only: the compiled and ONNX Runtime graphs hide their kernels from
+    PyTorch's dispatcher) also times every kernel of the calibration forwards and predicts with the
+    kernel-level model of :mod:`.kernels`; the roofline is fitted on the same points either way.
+    """
+    if kernel_level and runtime.backend != "eager":
+        raise UsageError(f"--model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher cannot see; "
+                         "use --model roofline with it")
+    recordings: list | None = [] if kernel_level else None
+    points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration", runtime,
+                            recordings)
     prior = FALLBACK_BALANCE_PRIOR if balance is None and len(points) < 3 else None
     source = "given (--balance)" if balance is not None else (
         f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
     profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
                         balance_source=source, created_by=created_by)
+    kernel_model = KernelLatencyModel.calibrate(recordings, [p.latency_ms for p in points]) if kernel_level else None
+    if kernel_model is not None:  # its in-sample errors replace the roofline's
+        fit_errors = tuple(kernel_model.predict_ms(r) / p.latency_ms - 1.0 for r, p in zip(recordings, points))
+        profile = dataclasses.replace(profile, fit_errors=fit_errors, loo_errors=())
+    profile = dataclasses.replace(profile, backend=runtime.backend, precision=runtime.precision, kernel_model=kernel_model,
+                                  kernel_size=(height, width) if kernel_level else None)
     held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out", runtime) \
         if holdout else []
     rows = []
     for point in held:
-        predicted = profile.model.predict_costs_ms(point.costs())
+        predicted = profile.predict_spec_ms(point.spec, height, width)
         rows.append({"encoder_ratio": point.spec.encoder_ratio, "decoder_ratio": point.spec.decoder_ratio,
                      "height": height, "width": width, "measured_ms": round(point.latency_ms, 4),
                      "predicted_ms": round(predicted, 4), "error": round(predicted / point.latency_ms - 1.0, 6),
                      "source": point.source, "date": point.date, "details": point.details})
-    return DeviceProfile(profile.name, profile.description, profile.model, profile.points, profile.loo_errors,
-                         profile.fit_errors, tuple(rows), created_by, backend=runtime.backend, precision=runtime.precision)
+    return dataclasses.replace(profile, holdout=tuple(rows), created_by=created_by)
 
 
 def format_report(profile: DeviceProfile) -> str:
@@ -125,6 +150,12 @@ def format_report(profile: DeviceProfile) -> str:
              f"model    P {m.macs_per_s / 1e9:.1f} GMAC/s, B {m.bytes_per_s / 1e9:.2f} GB/s "
              f"(balance {m.balance_macs_per_byte:.2f} MAC/byte, {m.balance_source}), "
              f"overhead {m.overhead_ms_per_layer * 1e3:.2f} us/layer"]
+    if profile.kernel_model is not None:
+        k = profile.kernel_model
+        lines[-1] = lines[-1].replace("model    ", "roofline ")
+        lines.append(f"model    kernel-level at {profile.kernel_size[0]}x{profile.kernel_size[1]}: "
+                     f"{len(k.predictor.groups)} kernel groups, {len(k.predictor.kinds)} kinds; scale {k.scale:.3f}, "
+                     f"overhead {k.overhead_ms_per_op * 1e3:.1f} us/op ({profile.backend}/{profile.precision})")
     for point, fit_error, loo in zip(profile.points, profile.fit_errors, list(profile.loo_errors) or [None] * len(profile.points)):
         loo_text = f", leave-one-out {100 * loo:+.1f} %" if loo is not None else ""
         predicted = point.latency_ms * (1 + fit_error)

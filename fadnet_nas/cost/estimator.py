@@ -144,8 +144,8 @@ class PredictedLatency:
         self.target.profile.require_runtime(self.runtime)
 
     def estimate(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> LatencyResult:
-        costs = costs or spec_costs(spec, *padded_size(height, width))
-        return LatencyResult(self.target.profile.model.predict_costs_ms(costs), "predicted", self.target.label,
+        h, w = padded_size(height, width)
+        return LatencyResult(self.target.profile.predict_spec_ms(spec, h, w, costs), "predicted", self.target.label,
                              runtime=self.runtime)
 
 

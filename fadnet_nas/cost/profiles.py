@@ -241,6 +241,18 @@ class DeviceProfile:
     path: Path | None = field(default=None, compare=False)  # where it was loaded from
     backend: str = "eager"  # what the points were measured with (fadnet_nas.deploy.runtime)
     precision: str = "fp32"
+    #: the kernel-level model (fadnet_nas.cost.kernels) where the profile was built with one; it then predicts
+    kernel_model: Any = None
+    #: the resolution the kernel model was calibrated at (other sizes fall back to its per-kind fits)
+    kernel_size: tuple[int, int] | None = None
+
+    def predict_spec_ms(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> float:
+        """Predicted latency of ``spec``: by the kernel-level model when the profile has one, else the roofline."""
+        if self.kernel_model is not None:
+            from .kernels import spec_kernels_of
+
+            return self.kernel_model.predict_ms(spec_kernels_of(spec, height, width, self.precision))
+        return self.model.predict_costs_ms(costs or spec_costs(spec, height, width))
 
     def require_runtime(self, runtime: Any) -> None:
         """Refuse to predict for another backend or precision than the points were measured with."""
@@ -261,7 +273,7 @@ class DeviceProfile:
 
     def predict_ms(self, spec: Spec, height: int, width: int) -> float:
         """Predicted eval-mode latency of ``spec`` at ``height x width`` (multiples of 64)."""
-        return self.model.predict_costs_ms(spec_costs(spec, height, width))
+        return self.predict_spec_ms(spec, height, width)
 
     def to_dict(self) -> dict[str, Any]:
         data: dict[str, Any] = {"format": FORMAT, "name": self.name, "description": self.description}
@@ -271,6 +283,8 @@ class DeviceProfile:
             data["datasheet"] = dict(self.datasheet)
         data["runtime"] = {"backend": self.backend, "precision": self.precision}
         data["model"] = self.model.to_dict()
+        if self.kernel_model is not None:
+            data["kernel_model"] = {**self.kernel_model.to_dict(), "height": self.kernel_size[0], "width": self.kernel_size[1]}
         data["accuracy"] = {
             "loo_errors": [round(e, 6) for e in self.loo_errors],
             "loo_mape_percent": round(self.loo_mape, 3) if self.loo_errors else None,
@@ -381,8 +395,19 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
         raise fields.fail("runtime.backend", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
     if precision not in PRECISIONS:
         raise fields.fail("runtime.precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    kernel_model, kernel_size = None, None
+    if data.get("kernel_model") is not None:
+        from .kernels import KernelLatencyModel
+
+        raw = data["kernel_model"]
+        try:
+            kernel_model = KernelLatencyModel.from_dict(raw)
+            kernel_size = (int(raw["height"]), int(raw["width"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise fields.fail("kernel_model", f"malformed kernel-level model ({type(exc).__name__}: {exc})") from None
     return DeviceProfile(name, description, model, tuple(points), loo, fit_errors, tuple(holdout), created_by,
-                         dict(datasheet), backend=backend, precision=precision)
+                         dict(datasheet), backend=backend, precision=precision, kernel_model=kernel_model,
+                         kernel_size=kernel_size)
 
 
 def load_profile(path: str | Path) -> DeviceProfile:

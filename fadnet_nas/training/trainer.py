@@ -466,7 +466,11 @@ class Trainer:
         return result
 
     def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
-        """Train from the current position to the end of the schedule."""
+        """Train from the current position to the end of the schedule (with autograd on, whatever the caller set)."""
+        with torch.enable_grad():
+            return self._run(on_epoch_end)
+
+    def _run(self, on_epoch_end: Callable[[Trainer], None] | None) -> list[RoundSummary]:
         cfg = self.config
         if self.writes:
             self.out.mkdir(parents=True, exist_ok=True)
