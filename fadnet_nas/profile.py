@@ -1,16 +1,20 @@
 """``python -m fadnet_nas.profile``: measure a device and write its latency profile.
 
 Run it on the target device itself. It times a calibration set of specs (ratio pairs E:D of
-one base spec), fits the per-layer latency model of :mod:`fadnet_nas.cost.profiles`, then times
-held-out specs it did not fit on and reports how well the model predicts them (MAPE). The
-profile (parameters, every point with its provenance, leave-one-out and held-out errors) is
-written atomically; ``python -m fadnet_nas.info --device FILE --latency`` then predicts any
-spec's latency on that device without it.
+one base spec) with ``--backend``/``--precision``: on the eager backends every kernel of their
+forwards too, for the kernel-level model of :mod:`fadnet_nas.cost.kernels` (``--model auto``);
+it also fits the per-layer roofline of :mod:`fadnet_nas.cost.profiles` (the only model of the
+compiled and ONNX Runtime backends, or with ``--model roofline``). It then times held-out specs
+it did not fit on and reports how well the profile predicts them (MAPE). The profile (models,
+runtime, every point with its provenance, fit and held-out errors) is written atomically;
+``python -m fadnet_nas.info --device FILE --latency`` then predicts any spec's latency on that
+device without it.
 
 Examples::
 
     python -m fadnet_nas.profile --device cuda --name my-agx -o devices/my-agx.yaml
-    python -m fadnet_nas.profile --device cpu --name laptop -o laptop.yaml --height 192 --width 320
+    python -m fadnet_nas.profile --device cpu --name laptop -o laptop.yaml --height 384 --width 768 --threads 1
+    python -m fadnet_nas.profile --device cpu --name laptop-bf16 -o laptop-bf16.yaml --precision bf16
     python -m fadnet_nas.profile --fit-published     # rewrite the built-in paper profiles
 """
 
