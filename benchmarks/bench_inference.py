@@ -24,7 +24,6 @@ before anything is timed, so the released code runs with it too.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import sys
@@ -34,6 +33,7 @@ import warnings
 from pathlib import Path
 
 import torch
+from _report import write_json
 
 import fadnet_nas
 from fadnet_nas.cost.macs import fvcore_macs
@@ -144,10 +144,7 @@ def main() -> None:
         del runners, outputs
     print("max|diff|: largest difference from the released output (or the first runtime's), relative to its largest "
           "magnitude; bf16 differences are on random weights (see README for the EPE drift of trained ones).")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

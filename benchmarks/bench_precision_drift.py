@@ -12,40 +12,34 @@ are kept in ``--cache`` (a stopped benchmark resumes; delete the folder to retra
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import torch
+from _report import write_json
 
 import fadnet_nas
-from fadnet_nas.data import train_and_val
 from fadnet_nas.deploy import Runtime, prepare
 from fadnet_nas.evaluation import constant_guess, evaluate
-from fadnet_nas.training import TrainConfig, Trainer, load_schedule
-from fadnet_nas.training.schedule import scaled_schedule
+from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_model
 
 RUNTIMES = ("eager/fp32", "compiled/fp32", "onnxruntime/fp32", "eager/bf16", "compiled/bf16")
 
 
-def trained(name: str, args: argparse.Namespace, train, cache: Path) -> torch.nn.Module:
+def trained(name: str, config: ProxyConfig, train, cache: Path) -> torch.nn.Module:
+    """``name`` trained as the search's proxy trains (in memory), or loaded from ``cache``."""
     spec = fadnet_nas.variant(name)
     model = fadnet_nas.build_model(spec)
-    path = cache / f"{name}-{args.data}-{args.steps}.pth"
+    path = cache / f"{name}-{config.data}-{config.steps}.pth"
     if path.is_file():
         fadnet_nas.load_checkpoint(model, path)
         return model.eval()
-    schedule = load_schedule("synthetic")  # scaled to --steps as the search's proxy scales it
-    schedule = scaled_schedule(schedule, args.steps) if schedule.rounds[0].steps else schedule.with_length(steps=args.steps)
-    config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=args.batch_size, crop_size=(args.height, args.width),
-                         device="cpu", seed=0, progress=True, report=False, data_name=args.data)
     start = time.perf_counter()
-    trainer = Trainer(config, train, None)
-    trainer.run()
-    print(f"{name}: trained {args.steps} steps in {time.perf_counter() - start:.0f} s", flush=True)
+    model = proxy_model(spec, config, train, progress=True)
+    print(f"{name}: trained {config.steps} steps in {time.perf_counter() - start:.0f} s", flush=True)
     cache.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": trainer.module.state_dict(), "spec": spec.to_dict()}, path)
-    return trainer.module.eval()
+    torch.save({"state_dict": model.state_dict(), "spec": spec.to_dict()}, path)
+    return model
 
 
 def main() -> None:
@@ -63,7 +57,9 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
 
-    train, val = train_and_val(args.data, (args.height, args.width), args.train_samples, args.val_samples)
+    config = ProxyConfig(steps=args.steps, crop=(args.height, args.width), batch_size=args.batch_size,
+                         train_samples=args.train_samples, val_samples=args.val_samples, data=args.data)
+    train, val = proxy_datasets(config)
     constant = constant_guess(val, args.data, 192.0, args.val_samples).epe
     print(f"validation: {args.val_samples} pairs of {args.data} at {args.height}x{args.width}; a constant guess scores "
           f"EPE {constant:.3f}", flush=True)
@@ -75,7 +71,7 @@ def main() -> None:
             fadnet_nas.load_checkpoint(model, args.weights)
             model.eval()
         else:
-            model = trained(name, args, train, args.cache)
+            model = trained(name, config, train, args.cache)
         rows = {}
         for label in RUNTIMES:
             runner = prepare(model, Runtime(*label.split("/")))
@@ -87,10 +83,7 @@ def main() -> None:
             print(f"{name:9} {label:17} EPE {row['epe']:.4f} (drift {row['epe_drift']:+.4f}, "
                   f"{100 * row['epe_drift'] / base:+.2f} %)", flush=True)
         results["variants"][name] = rows
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -13,12 +13,12 @@ and every spec's error; ``--json`` keeps them.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 
 import torch
+from _report import write_json
 
 import fadnet_nas
 from fadnet_nas.cost.calibration import (
@@ -90,9 +90,7 @@ def main() -> None:
     print("\n" + "\n".join(summary))
     print(f"({args.model} model, {args.threads} thread(s), {args.repeats} repeats after {args.warmup} warm-up; held-out "
           f"truth: median of {args.rounds} interleaved rounds)")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2, default=list) + "\n")
+    write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,18 @@ from typing import Any
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode  # no public import path in torch 2.x
 
-__all__ = ["TorchDispatchMode", "tensors_in"]
+__all__ = ["TorchDispatchMode", "op_name", "returns_an_input", "tensors_in"]
+
+
+def op_name(func: Any) -> str:
+    """``aten.conv2d.default`` -> ``"conv2d"``."""
+    return func.__name__.split(".")[0] if hasattr(func, "__name__") else str(func)
+
+
+def returns_an_input(name: str, inputs: list[torch.Tensor], outputs: list[torch.Tensor]) -> bool:
+    """Whether a (not in-place) operator handed back one of its inputs: ``contiguous()`` on a tensor
+    already in that layout, a no-op ``to()``; no kernel ran."""
+    return bool(outputs) and not name.endswith("_") and any(o is i for o in outputs for i in inputs)
 
 
 def tensors_in(values: Any) -> list[torch.Tensor]:

@@ -34,14 +34,14 @@ import statistics
 import time
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 import torch
 
-from .dispatch import TorchDispatchMode, tensors_in
+from .dispatch import TorchDispatchMode, op_name, returns_an_input, tensors_in
 
 CONV_KINDS = ("conv", "deconv")
 #: the channel block of the convolution predictor's staircase term
@@ -61,8 +61,8 @@ class Kernel:
     seconds: float | None = None
 
 
-def _kernel(func: Any, args: tuple, kwargs: dict, outputs: list[torch.Tensor]) -> Kernel | None:
-    name = func.__name__.split(".")[0] if hasattr(func, "__name__") else str(func)
+def _kernel(func: Any, name: str, args: tuple, kwargs: dict, inputs: list[torch.Tensor],
+            outputs: list[torch.Tensor]) -> Kernel | None:
     if name in _FREE or getattr(func, "is_view", False) or not outputs:
         return None
     out = outputs[0]
@@ -75,7 +75,6 @@ def _kernel(func: Any, args: tuple, kwargs: dict, outputs: list[torch.Tensor]) -
         cin, cout = (weight.shape[0], weight.shape[1]) if transposed else (weight.shape[1], weight.shape[0])
         group = ("deconv" if transposed else "conv", int(weight.shape[2]), int(stride[0]), *map(int, out.shape[2:]), str(out.dtype))
         return Kernel(group[0], group, (float(cin), float(cout)))
-    inputs = [t for t in tensors_in((args, kwargs)) if isinstance(t, torch.Tensor)]
     elements = float(sum(t.numel() for t in inputs) + sum(t.numel() for t in outputs))
     group = (name, *map(int, out.shape[2:4]), str(out.dtype)) if out.dim() == 4 else (name, str(out.dtype))
     return Kernel(name, group, (elements,))
@@ -97,17 +96,12 @@ class _KernelRecorder(TorchDispatchMode):
         if self.timed and self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
         seconds = time.perf_counter() - start
-        outputs = tensors_in(result)
-        inputs = tensors_in((args, kwargs))
-        name = func.__name__.split(".")[0] if hasattr(func, "__name__") else ""
-        if outputs and not name.endswith("_") and any(o is i for o in outputs for i in inputs):
-            self.free_ops += 1  # contiguous() on a tensor already in that layout: no kernel
-            return result
-        kernel = _kernel(func, args, kwargs, outputs)
+        outputs, inputs, name = tensors_in(result), tensors_in((args, kwargs)), op_name(func)
+        kernel = None if returns_an_input(name, inputs, outputs) else _kernel(func, name, args, kwargs, inputs, outputs)
         if kernel is None:
             self.free_ops += 1
         else:
-            self.kernels.append(Kernel(kernel.kind, kernel.group, kernel.features, seconds if self.timed else None))
+            self.kernels.append(replace(kernel, seconds=seconds) if self.timed else kernel)
         return result
 
 

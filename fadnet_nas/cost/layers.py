@@ -37,7 +37,7 @@ import torch
 from ..model import build_model
 from ..model.correlation import correlation_macs
 from ..spec import Spec
-from .dispatch import TorchDispatchMode, tensors_in
+from .dispatch import TorchDispatchMode, op_name, returns_an_input, tensors_in
 
 HALVES = ("encoder", "decoder", "other")
 _DECODER_PART = re.compile(r"^(upconv\d|iconv\d|pred_flow\d|pred_res\d|upflow\dto\d)$")
@@ -124,9 +124,9 @@ class _Recorder(TorchDispatchMode):
         if getattr(func, "is_view", False):
             return result
         inputs, outputs = tensors_in((args, kwargs)), tensors_in(result)
-        name = func.__name__.split(".")[0] if hasattr(func, "__name__") else str(func)
-        if not outputs or (not name.endswith("_") and any(o is i for o in outputs for i in inputs)):
-            return result  # e.g. contiguous() on a tensor already in that layout
+        name = op_name(func)
+        if not outputs or returns_an_input(name, inputs, outputs):
+            return result
         module, half = self.module_of.current()
         elements = sum(t.numel() for t in inputs) + sum(t.numel() for t in outputs)
         self.layers.append(LayerCost(module, name, half, _op_macs(name, args, kwargs, outputs),

@@ -35,12 +35,7 @@ def _plain_conv(conv: nn.Module, in_channels: int | None = None) -> nn.Conv2d:
         out.weight.data = weight.clone()
         return out.eval()
     if isinstance(conv, StrideOneTransposedConv):
-        k = conv.kernel_size[0]
-        out = nn.Conv2d(conv.in_channels, conv.out_channels, k, 1, k - 1 - conv.padding[0], bias=conv.bias is not None)
-        out.weight.data = conv.weight.detach().flip(2, 3).transpose(0, 1).clone()
-        if conv.bias is not None:
-            out.bias.data = conv.bias.detach().clone()
-        return out.eval()
+        return conv.equivalent_conv()
     return conv
 
 

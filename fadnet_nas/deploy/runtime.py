@@ -22,6 +22,7 @@ about 13 % of FADNet-T's CPU forward here.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import ctypes
 import sys
@@ -117,6 +118,12 @@ def tune_cpu_allocator() -> bool:
     return _ALLOCATOR_TUNED
 
 
+def _freezing():  # noqa: ANN202 - a config-patch context manager
+    import torch._inductor.config as inductor_config
+
+    return inductor_config.patch(freezing=True)
+
+
 class Runner(nn.Module):
     """``runner(left, right)``: the eval-mode float32 disparity of ``model`` run as ``runtime`` says.
 
@@ -164,12 +171,8 @@ class Runner(nn.Module):
             session = self._session(left.shape[0], left.shape[2], left.shape[3])
             feed = {"left": left.float().contiguous().cpu().numpy(), "right": right.float().contiguous().cpu().numpy()}
             return torch.from_numpy(session.run(None, feed)[0]).to(left.device)
-        if self.runtime.backend == "compiled":
-            import torch._inductor.config as inductor_config
-
-            with inductor_config.patch(freezing=True):
-                return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
-        return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
+        with _freezing() if self.runtime.backend == "compiled" else contextlib.nullcontext():
+            return self.inner(left.to(self.dtype), right.to(self.dtype)).float()
 
 
 def prepare(model: FADNet, runtime: Runtime = DEFAULT_RUNTIME, device: torch.device | str = "cpu") -> Runner:

@@ -58,6 +58,15 @@ class StrideOneTransposedConv(nn.ConvTranspose2d):
         pad = self.kernel_size[0] - 1 - self.padding[0]
         return F.conv2d(x, self._conv_weight(), self.bias, 1, pad)
 
+    def equivalent_conv(self) -> nn.Conv2d:
+        """A standalone eval-mode ``nn.Conv2d`` computing what this layer computes (copied weights)."""
+        k = self.kernel_size[0]
+        conv = nn.Conv2d(self.in_channels, self.out_channels, k, 1, k - 1 - self.padding[0], bias=self.bias is not None)
+        conv.weight.data = self.weight.detach().flip(2, 3).transpose(0, 1).clone()
+        if self.bias is not None:
+            conv.bias.data = self.bias.detach().clone()
+        return conv.eval()
+
 
 def iconv(in_channels: int, out_channels: int) -> nn.Module:
     """The decoder's fusion layer: a stride-1 3x3 transposed conv with bias, no activation."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from torch import nn
+
 from ..data import train_and_val
 from ..deploy.runtime import Runtime, prepare
 from ..evaluation import constant_guess, evaluate
@@ -50,6 +52,27 @@ def constant_epe(config: ProxyConfig, max_disp: float = 192.0) -> float:
     return constant_guess(val, config.data.split(":")[0], max_disp, config.val_samples).epe
 
 
+def proxy_datasets(config: ProxyConfig):  # noqa: ANN201 - (train, val) torch data sets
+    """The (train, val) sets the proxy trains and validates on."""
+    return _datasets(config)
+
+
+def proxy_model(spec: Spec, config: ProxyConfig, train=None, progress: bool = False) -> nn.Module:  # noqa: ANN001
+    """``spec`` trained in fp32 for ``config.steps`` steps (the schedule scaled to them), in memory, in eval mode."""
+    if train is None:
+        train, _ = _datasets(config)
+    schedule = load_schedule(config.schedule)
+    schedule = scaled_schedule(schedule, config.steps) if schedule.rounds[0].steps else schedule.with_length(steps=config.steps)
+    # in memory (no out_dir: nothing written) and by default quiet: the search prints its own table
+    train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=config.batch_size,
+                               crop_size=config.crop, device=config.device, seed=config.seed,
+                               val_samples=config.val_samples, progress=progress, report=False,
+                               data_name=config.data.split(":")[0])
+    trainer = Trainer(train_config, train, None)
+    trainer.run()
+    return trainer.module.eval()
+
+
 def proxy_epe(spec: Spec, config: ProxyConfig, precision: str = "fp32") -> float:
     """Validation EPE of ``spec`` after ``config.steps`` training steps (the schedule scaled to them).
 
@@ -59,18 +82,9 @@ def proxy_epe(spec: Spec, config: ProxyConfig, precision: str = "fp32") -> float
     >>> proxy_epe(fadnet_nas.variant("fadnet-t"), ProxyConfig(steps=1))  # doctest: +SKIP
     """
     train, val = _datasets(config)
-    schedule = load_schedule(config.schedule)
-    schedule = scaled_schedule(schedule, config.steps) if schedule.rounds[0].steps else schedule.with_length(steps=config.steps)
-    # in memory (no out_dir: nothing written) and quiet: the search prints its own table
-    train_config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=config.batch_size,
-                               crop_size=config.crop, device=config.device, seed=config.seed,
-                               val_samples=config.val_samples, progress=False, report=False,
-                               data_name=config.data.split(":")[0])
-    trainer = Trainer(train_config, train, None)
-    trainer.run()
-    model = trainer.module
+    model = proxy_model(spec, config, train)
+    device = next(model.parameters()).device
     if precision != "fp32":
-        model = prepare(model.eval(), Runtime("eager", precision), trainer.device)
-    result = evaluate(model, val, train_config.data_name, trainer.device, spec.max_disp,
-                      max_samples=config.val_samples)
+        model = prepare(model, Runtime("eager", precision), device)
+    result = evaluate(model, val, config.data.split(":")[0], device, spec.max_disp, max_samples=config.val_samples)
     return float(result.all.epe)
