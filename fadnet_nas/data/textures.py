@@ -31,8 +31,9 @@ def _normalised(pattern: np.ndarray) -> np.ndarray:
     return np.clip(pattern / (2.5 * float(pattern.std()) + 1e-6), -1.0, 1.0)
 
 
-def _multiscale_noise(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
-    cells = rng.choice(_NOISE_CELLS_PX, size=int(rng.integers(2, 5)), replace=False)
+def _multiscale_noise(rng: np.random.Generator, height: int, width: int, min_cell: int = 2) -> np.ndarray:
+    choices = [c for c in _NOISE_CELLS_PX if c >= min_cell] if min_cell > _NOISE_CELLS_PX[0] else _NOISE_CELLS_PX
+    cells = rng.choice(choices, size=min(len(choices), int(rng.integers(2, 5))), replace=False)
     pattern = sum(rng.uniform(0.3, 1.0) * smooth_noise(rng, height, width, int(c)) for c in cells)
     return _normalised(pattern)
 
@@ -59,13 +60,14 @@ _KIND_P = np.array((0.5, 0.2, 0.12, 0.18))
 
 
 def random_texture(rng: np.random.Generator, height: int, width: int, weak: float = 1.0,
-                   repetitive: float = 1.0) -> np.ndarray:
+                   repetitive: float = 1.0, min_cell: int = 2) -> np.ndarray:
     """A random float32 ``(height, width, 3)`` texture in 0..255.
 
     ``weak`` scales the chance of a weakly textured (nearly flat) surface and of weakly
     textured patches carved out of a textured one; ``repetitive`` the chance of stripes and
     checkers (ambiguous to match). 1.0 and 1.0 are the FlyingThings-like mix; noise takes up
-    what the others leave.
+    what the others leave. ``min_cell`` (pixels) is the finest feature of noise textures: 2 for
+    the full mix; coarser noise survives a network's downsampling to its correlation scale.
     """
     p = _KIND_P
     if weak != 1.0 or repetitive != 1.0:
@@ -74,7 +76,7 @@ def random_texture(rng: np.random.Generator, height: int, width: int, weak: floa
         p = p / p.sum()
     kind = rng.choice(_KINDS, p=p)
     if kind == "noise":
-        pattern = _multiscale_noise(rng, height, width)
+        pattern = _multiscale_noise(rng, height, width, min_cell)
     elif kind == "flat":
         pattern = 0.04 * _normalised(smooth_noise(rng, height, width, 24))
     else:

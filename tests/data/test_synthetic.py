@@ -213,3 +213,22 @@ def test_the_default_preset_is_a_curriculum_and_the_data_set_validates_on_its_la
     assert np.array_equal(first.left, generate_sample(1, config=stages[0]).left)
     legacy = build_dataset("synthetic-flyingthings:4", "train", synthetic=SyntheticConfig(128, 256))
     assert legacy.for_round(0).config == SMALL and np.array_equal(legacy[2].left, generate_sample(2, config=SMALL).left)
+
+
+def test_texture_cell_sets_the_finest_feature_of_noise_textures() -> None:
+    def fine_energy(config: SyntheticConfig) -> float:
+        # the energy a 1/8 downsampling loses: the image minus its 8x8-blurred self
+        shares = []
+        for i in range(6):
+            image = generate_sample(i, config=config).left.mean(axis=2)
+            shares.append(float(np.mean((image - cv2.blur(image, (8, 8))) ** 2)))
+        return float(np.mean(shares))
+
+    noise_only = {"height": 128, "width": 256, "weak_texture": 0.0, "repetitive": 0.0, "photometric": 0.0}
+    coarse, every = SyntheticConfig(**noise_only, texture_cell=8), SyntheticConfig(**noise_only)
+    assert fine_energy(coarse) < 0.5 * fine_energy(every)
+    # the default draws the same samples as before the knob existed
+    assert np.array_equal(generate_sample(2, config=SyntheticConfig(128, 256, texture_cell=2)).left,
+                          generate_sample(2, config=SMALL).left)
+    with pytest.raises(ValueError, match="texture_cell must be in"):
+        SyntheticConfig(64, 128, texture_cell=1)
