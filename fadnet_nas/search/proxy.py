@@ -23,7 +23,7 @@ from ..training.schedule import scaled_schedule
 class ProxyConfig:
     """How candidates are trained for the proxy (defaults: the ``python -m fadnet_nas.search`` ones)."""
 
-    #: steps in all: the synthetic schedule scaled to them in its own proportions (25/25/25/86). As short
+    #: steps in all: the synthetic schedule scaled to them in its own proportions (21/21/21/96). As short
     #: as a 10-minute CPU search allows; too short to learn matching (benchmarks/bench_learning_curves.py:
     #: FADNet-T needs about 500 steps at 128x256, and learns nothing in 600 at 64x128): see README
     steps: int = 160
@@ -70,7 +70,7 @@ def proxy_model(spec: Spec, config: ProxyConfig, train=None, progress: bool = Fa
                                data_name=config.data.split(":")[0])
     trainer = Trainer(train_config, train, None)
     trainer.run()
-    return trainer.module.eval()
+    return trainer.evaluated.eval()
 
 
 def proxy_epe(spec: Spec, config: ProxyConfig, precision: str = "fp32") -> float:

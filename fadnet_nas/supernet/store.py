@@ -61,7 +61,9 @@ class SupernetSettings:
 
     def training_key(self) -> dict[str, Any]:
         """Everything but the covered pairs: supernets with equal keys are interchangeable where they overlap."""
-        return {"base": self.base.content_hash, "data": self.data, "schedule": self.schedule, "steps": self.steps,
+        # the schedule by content as well as by name: a built-in schedule that changes retrains its supernets
+        return {"base": self.base.content_hash, "data": self.data, "schedule": self.schedule,
+                "schedule_content": self.resolved_schedule().to_dict(), "steps": self.steps,
                 "crop": list(self.crop), "batch_size": self.batch_size, "train_samples": self.train_samples,
                 "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
                 "sandwich": self.sandwich.to_dict()}

@@ -6,9 +6,15 @@ optimizer steps, and a learning-rate policy. The learning rate restarts at ``lr`
 start of every round and is multiplied by ``lr_decay`` every ``lr_decay_every`` epochs (or
 steps, for step-based rounds) — FADNet++'s SceneFlow policy halves it every 10 epochs.
 
+``ema`` (optional, the decay per optimizer step) keeps an exponential moving average of the
+weights and BN statistics beside the trained ones; validation, the learning curve and
+``final.pth`` then use the average. The paper has none; the synthetic schedule uses 0.99,
+because on batches of 4 the validation EPE of the raw weights swings by ±15 % from one
+learning-curve point to the next (``benchmarks/bench_learning_curves.py``).
+
 A schedule file::
 
-    optimizer: {betas: [0.9, 0.999], amsgrad: true}
+    optimizer: {betas: [0.9, 0.999], amsgrad: true, ema: 0.99}
     rounds:
       - {weights: [0.32, 0.16, 0.08, 0.04, 0.02, 0.01, 0.005], epochs: 20, lr: 1.0e-4}
       - ...
@@ -71,11 +77,16 @@ class Schedule:
     amsgrad: bool = True
     weight_decay: float = 0.0
     name: str = "custom"
+    #: decay per step of the weights' moving average (None: none)
+    ema: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        optimizer = {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay}
+        if self.ema is not None:
+            optimizer["ema"] = self.ema
         return {
             "name": self.name,
-            "optimizer": {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay},
+            "optimizer": optimizer,
             "rounds": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(r).items() if v is not None}
                        for r in self.rounds],
         }
@@ -99,17 +110,21 @@ class Schedule:
                 every = max(1, round(r.lr_decay_every * new_length / old_length))
             return dataclasses.replace(r, epochs=epochs if steps is None else None, steps=steps, lr_decay_every=every)
 
-        return dataclasses.replace(self, rounds=tuple(shortened(r) for r in self.rounds))
+        last = self.rounds[-1]
+        old = last.steps if last.steps is not None else last.epochs
+        factor = new_length / old if (new_length is not None and old and (steps is None) == (last.steps is None)) else 1.0
+        return dataclasses.replace(self, rounds=tuple(shortened(r) for r in self.rounds), ema=_scaled_ema(self.ema, factor))
 
 
 def scaled_schedule(schedule: Schedule, total_steps: int) -> Schedule:
     """``schedule`` (step-based) shortened or stretched to ``total_steps`` in its own proportions.
 
-    Each round keeps its share of the steps (at least one) and its learning-rate decay keeps its
-    place within the round; the search's proxy is the synthetic schedule scaled this way.
+    Each round keeps its share of the steps (at least one), its learning-rate decay keeps its
+    place within the round, and the weights' moving average keeps its horizon in proportion;
+    the search's proxy is the synthetic schedule scaled this way.
 
     >>> [r.steps for r in scaled_schedule(synthetic_schedule(), 260).rounds]
-    [40, 40, 40, 140]
+    [35, 35, 35, 156]
     """
     lengths = [r.steps for r in schedule.rounds]
     if None in lengths:
@@ -121,7 +136,15 @@ def scaled_schedule(schedule: Schedule, total_steps: int) -> Schedule:
         return dataclasses.replace(r, steps=steps, lr_decay_every=max(1, round(r.lr_decay_every * steps / r.steps)),
                                    warmup=round(r.warmup * steps / r.steps))
 
-    return dataclasses.replace(schedule, rounds=tuple(scaled(r) for r in schedule.rounds))
+    return dataclasses.replace(schedule, rounds=tuple(scaled(r) for r in schedule.rounds),
+                               ema=_scaled_ema(schedule.ema, total_steps / total))
+
+
+def _scaled_ema(ema: float | None, factor: float) -> float | None:
+    """The decay whose horizon, ``1 / (1 - ema)`` steps, is ``factor`` times as long (at least one step)."""
+    if ema is None or factor == 1.0:
+        return ema
+    return 1.0 - min(1.0, (1.0 - ema) / factor)
 
 
 def sceneflow_schedule() -> Schedule:
@@ -134,14 +157,17 @@ def synthetic_schedule() -> Schedule:
     """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
 
     Step-based rounds with a larger learning rate (small models on small crops tolerate it),
-    halved once in the middle of each round. The last round is 3.5 times as long as the others: the first three
+    halved once in the middle of rounds 1-3 and twice in round 4 (the paper's three rates in its
+    last round), and a moving average of the weights (``ema``) for validation and the weights a
+    run ends with. The last round is 4.5 times as long as the others: the first three
     (whose loss weights spread over the coarse scales) teach the network to match, and on the
     embedded data most of the full-resolution accuracy comes in round 4, whose weight is all
     there (``benchmarks/bench_learning_curves.py``).
     """
-    steps = (200, 200, 200, 700)
-    return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // 2) for w, s in zip(PAPER_WEIGHTS, steps)),
-                    name="synthetic")
+    steps = (200, 200, 200, 900)
+    decays = (1, 1, 1, 2)  # as the paper's 20/20/20/30 epochs halved every 10: three rates in the last round
+    return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // (n + 1))
+                          for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name="synthetic", ema=0.99)
 
 
 BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
@@ -153,12 +179,15 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
     fields.mapping(data, ("name", "optimizer", "rounds"), required=("rounds",), what="a mapping with 'rounds'")
     opt = data.get("optimizer") or {}
     opt_fields = fields.at("optimizer")
-    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay"))
+    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay", "ema"))
     betas = tuple(opt_fields.sequence("betas", opt.get("betas", (0.9, 0.999)), length=2))
     for i, beta in enumerate(betas):
         opt_fields.number(f"betas[{i}]", beta, minimum=0.0, maximum=0.999999)
     amsgrad = opt_fields.boolean("amsgrad", opt.get("amsgrad", True))
     weight_decay = opt_fields.number("weight_decay", opt.get("weight_decay", 0.0), minimum=0.0)
+    ema = opt.get("ema")
+    if ema is not None:
+        ema = float(opt_fields.number("ema", ema, minimum=0.0, maximum=0.999999))
     raw_rounds = data["rounds"]
     if not isinstance(raw_rounds, list) or not raw_rounds:
         raise fields.fail("rounds", "expected a non-empty list")
@@ -180,7 +209,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
                 rate[key] = where.integer(key, raw[key], minimum=0) if key == "warmup" else where.integer(key, raw[key])
         rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
     return Schedule(tuple(rounds), betas=(float(betas[0]), float(betas[1])), amsgrad=amsgrad,
-                    weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)))
+                    weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)), ema=ema)
 
 
 def load_schedule(name_or_path: str) -> Schedule:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
@@ -242,7 +243,11 @@ class Trainer:
                                           amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay,
                                           foreach=True)  # one kernel per step for all parameters, not one each
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
-        self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp)
+        #: the moving average of the weights and BN statistics (schedule.ema), or None; see :attr:`evaluated`
+        self.ema = (AveragedModel(self.module, multi_avg_fn=get_ema_multi_avg_fn(schedule.ema), use_buffers=True)
+                    if schedule.ema is not None else None)
+        # CUDA autocasts to fp16, which needs loss scaling; the CPU autocasts to bf16, which does not
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp and self.device.type == "cuda")
         self.position = Position()
         self.history: list[dict[str, Any]] = []
         #: learning-curve points: global_step, round, train_epe (mean since the last point), val_epe
@@ -260,6 +265,11 @@ class Trainer:
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
+
+    @property
+    def evaluated(self) -> torch.nn.Module:
+        """The weights validation, the learning curve and ``final.pth`` use: the moving average, if any."""
+        return self.ema.module if self.ema is not None else self.module
 
     def _build_model(self) -> torch.nn.Module:
         """The network this run trains (a subclass trains a supernet)."""
@@ -310,6 +320,7 @@ class Trainer:
             "state_dict": self.module.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "scaler": self.scaler.state_dict(),
+            **({"ema": self.ema.state_dict()} if self.ema is not None else {}),
             "position": dataclasses.asdict(self.position),
             "rng": _rng_state(),
             "spec": self.config.spec.to_dict(),
@@ -361,7 +372,8 @@ class Trainer:
         if spec.content_hash != self.config.spec.content_hash:
             raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
                                 f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
-        if schedule_from_dict(state["schedule"]).rounds != self.config.schedule.rounds:
+        saved = schedule_from_dict(state["schedule"])
+        if saved.rounds != self.config.schedule.rounds or saved.ema != self.config.schedule.ema:
             raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
         self._check_extra_state(state)
         recorded = state.get("init")
@@ -372,6 +384,8 @@ class Trainer:
         self.module.load_state_dict(state["state_dict"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scaler.load_state_dict(state["scaler"])
+        if self.ema is not None:
+            self.ema.load_state_dict(state["ema"])
         self.position = Position(**state["position"])
         self.history = list(state["history"])
         self.curve = list(state.get("curve", []))
@@ -417,7 +431,8 @@ class Trainer:
 
     def weights_finite(self) -> bool:
         """Whether every parameter and buffer is finite (one device synchronisation)."""
-        tensors = [t for t in (*self.module.parameters(), *self.module.buffers()) if t.is_floating_point()]
+        models = (self.module,) if self.ema is None else (self.module, self.ema.module)
+        tensors = [t for m in models for t in (*m.parameters(), *m.buffers()) if t.is_floating_point()]
         return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
 
     @property
@@ -446,7 +461,7 @@ class Trainer:
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:
-            val_epe = evaluate(self.module, self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
+            val_epe = evaluate(self.evaluated, self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
         self.curve.append({
             "global_step": self.position.global_step, "round": self.position.round + 1,
             "train_epe": float(np.mean(self._curve_epes)) if self._curve_epes else float("nan"),
@@ -457,7 +472,7 @@ class Trainer:
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        result = evaluate(self.module, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
+        result = evaluate(self.evaluated, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
                           max_samples=self.config.val_samples)
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
@@ -509,6 +524,8 @@ class Trainer:
                     group["lr"] = lr
                 if "left" in batch:
                     loss, epe_value = self._train_step(batch, spec_round.weights)
+                    if self.ema is not None:
+                        self.ema.update_parameters(self.module)
                     losses.append(loss)
                     epes.append(epe_value)
                     self._curve_epes.append(epe_value)
@@ -597,9 +614,10 @@ class Trainer:
             "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
             "constant_guess": dataclasses.asdict(self.constant) if self.constant is not None else None,
             "init": self.init,
+            "weights": "moving average" if self.ema is not None else "last step",
         }
         if self.writes:
-            payload = {"state_dict": self.module.state_dict(), "spec": self.config.spec.to_dict(),
+            payload = {"state_dict": self.evaluated.state_dict(), "spec": self.config.spec.to_dict(),
                        "summary": summary, **self._extra_state()}
             atomic_save(self.out / "final.pth", lambda f: torch.save(payload, f))
             atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")

@@ -31,8 +31,8 @@ from ..helpers import ROOT, run_cli
 def test_shortened_schedule_compresses_the_lr_decay():
     short = load_schedule("synthetic").with_length(steps=20)
     assert [r.steps for r in short.rounds] == [20] * 4
-    # 200 steps halved every 100 -> 20 steps halved every 10; the 700-step round every 350 -> every 10
-    assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 10]
+    # 200 steps halved every 100 -> 20 steps halved every 10; the 900-step round every 300 -> every 7
+    assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 7]
     assert short.rounds[0].lr_at(0, 9) == 2e-3 and short.rounds[0].lr_at(0, 10) == 1e-3
     epochs = sceneflow_schedule().with_length(epochs=2)
     assert [r.lr_decay_every for r in epochs.rounds] == [1, 1, 1, 1]
@@ -238,13 +238,19 @@ def test_the_synthetic_schedule_keeps_its_shape_when_scaled_for_the_proxy():
 
     full = synthetic_schedule()
     assert tuple(r.weights for r in full.rounds) == PAPER_WEIGHTS
-    assert [r.steps for r in full.rounds] == [200, 200, 200, 700]
+    assert [r.steps for r in full.rounds] == [200, 200, 200, 900]
     proxy = scaled_schedule(full, 260)
-    assert [r.steps for r in proxy.rounds] == [40, 40, 40, 140]
-    # the learning rate is halved in the middle of every round, scaled or not
+    assert [r.steps for r in proxy.rounds] == [35, 35, 35, 156]
+    # the learning rate is halved in the middle of rounds 1-3 and at each third of round 4, scaled or not
     for schedule in (full, proxy):
-        for r in schedule.rounds:
-            assert r.lr_at(0, r.steps // 2 - 1) == r.lr and r.lr_at(0, r.steps // 2) == r.lr * r.lr_decay
+        for r, parts in zip(schedule.rounds, (2, 2, 2, 3)):
+            every = r.lr_decay_every
+            assert abs(every - r.steps / parts) <= 1
+            assert r.lr_at(0, every - 1) == r.lr and r.lr_at(0, every) == r.lr * r.lr_decay
+        last = schedule.rounds[3]
+        assert last.lr_at(0, last.steps - 2) == last.lr * last.lr_decay**2
+    # the moving average's horizon (1 / (1 - ema) steps) scales with the run: 100 of 1500 steps, 17 of 260
+    assert full.ema == 0.99 and proxy.ema == pytest.approx(1 - 0.01 * 1500 / 260)
     assert [r.steps for r in scaled_schedule(full, 4).rounds] == [1, 1, 1, 2]  # every round at least one step
     with pytest.raises(ValueError, match="step-based"):
         scaled_schedule(sceneflow_schedule(), 100)
@@ -254,3 +260,30 @@ def test_a_warm_up_ramps_the_first_steps_of_a_round():
     schedule = load_schedule("synthetic")
     r = dataclasses.replace(schedule.rounds[0], warmup=4)
     assert [round(r.lr_at(0, s) / r.lr, 2) for s in range(6)] == [0.2, 0.4, 0.6, 0.8, 1.0, 1.0]
+
+
+def test_a_moving_average_of_the_weights_is_validated_saved_and_resumed(tmp_path):
+    schedule = load_schedule("synthetic")
+    dump_schedule(schedule, tmp_path / "s.yaml")
+    assert load_schedule(str(tmp_path / "s.yaml")).ema == 0.99
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump({"optimizer": {"ema": 1.5}, "rounds": [
+        {"weights": [1, 0, 0, 0, 0, 0, 0], "steps": 2}]}))
+    with pytest.raises(SpecError, match=r"bad.yaml: optimizer.ema: must be <= 0.999999, got 1.5"):
+        load_schedule(str(tmp_path / "bad.yaml"))
+
+    data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(64, 128))
+    trainer = _trainer(tmp_path, data, steps=2)
+    # scaled to 2 steps a round, the synthetic schedule's horizon of 100 of 900 steps is under one step
+    assert trainer.config.schedule.ema == 0.0
+    config = dataclasses.replace(trainer.config, schedule=dataclasses.replace(trainer.config.schedule, ema=0.9))
+    trainer = Trainer(config, data, None)
+    trainer.run()
+    trainer.finish()
+    final, last = _weights(tmp_path / "run" / "final.pth"), torch.load(tmp_path / "run" / "last.pth", weights_only=False)
+    averaged = {k.removeprefix("module."): v for k, v in last["ema"].items() if k.startswith("module.")}
+    assert all(torch.equal(final[k], averaged[k]) for k in final)
+    moved = [k for k in final if final[k].is_floating_point() and not torch.equal(final[k], last["state_dict"][k])]
+    assert len(moved) > len(final) // 2  # the average lags the last step's weights
+    without = dataclasses.replace(schedule.with_length(steps=2), ema=None)
+    plain = Trainer(dataclasses.replace(trainer.config, schedule=without, out_dir=tmp_path / "plain"), data, None)
+    assert plain.ema is None and plain.evaluated is plain.module
