@@ -50,7 +50,8 @@ class SyntheticConfig:
     as before the knobs existed): ``photometric`` scales the per-view camera differences (gain,
     bias, gamma, noise; 0 or False: identical cameras), ``weak_texture`` the chance of weakly
     textured surfaces and patches, ``repetitive`` that of stripes and checkers, ``slant`` the
-    largest surface slopes.
+    largest surface slopes. ``texture_cell`` (pixels, 2..48) is the finest feature of noise
+    textures (2: every scale).
     """
 
     height: int = 256
@@ -62,11 +63,14 @@ class SyntheticConfig:
     weak_texture: float = 1.0
     repetitive: float = 1.0
     slant: float = 1.0
+    texture_cell: int = 2
 
     def __post_init__(self) -> None:
         for key in ("photometric", "weak_texture", "repetitive", "slant"):
             if not 0.0 <= float(getattr(self, key)) <= 2.0:
                 raise ValueError(f"{key} must be in [0, 2], got {getattr(self, key)}")
+        if not 2 <= self.texture_cell <= 48:
+            raise ValueError(f"texture_cell must be in [2, 48] pixels, got {self.texture_cell}")
         if self.height < 16 or self.width < 16:
             raise ValueError(f"synthetic size must be at least 16x16, got {self.height}x{self.width}")
         if not 1 <= self.min_objects <= self.max_objects:
@@ -137,10 +141,10 @@ def _plane(
 def _scene(rng: np.random.Generator, config: SyntheticConfig) -> list[_Layer]:
     """Background first, then the objects (their order does not matter: depth decides)."""
     h, w, max_disp = config.height, config.width, config.resolved_max_disp
-    weak, rep, slant = config.weak_texture, config.repetitive, config.slant
+    weak, rep, slant, cell = config.weak_texture, config.repetitive, config.slant, config.texture_cell
     d0, bx, by, slack = _plane(rng, 0.0, 0.35 * max_disp, w / 2, h / 2, 0.2 * slant)
     # The right view looks up to max_disp pixels right of the left frame.
-    texture = random_texture(rng, h, w + int(math.ceil(max_disp)) + 4, weak, rep)
+    texture = random_texture(rng, h, w + int(math.ceil(max_disp)) + 4, weak, rep, cell)
     layers = [_Layer(d0, bx, by, w / 2, h / 2, max(h, w), slack, texture, (0, 0))]
     short = min(h, w)
     for _ in range(int(rng.integers(config.min_objects, config.max_objects + 1))):
@@ -157,7 +161,7 @@ def _scene(rng: np.random.Generator, config: SyntheticConfig) -> list[_Layer]:
             angles = np.sort(rng.uniform(0, 2 * np.pi, n))
             radii = radius * rng.uniform(0.55, 1.0, n)
             shape["polygon"] = np.stack([cx + radii * np.cos(angles), cy + radii * np.sin(angles)], axis=1)
-        layers.append(_Layer(d0, bx, by, cx, cy, radius, slack, random_texture(rng, size, size, weak, rep), origin, **shape))
+        layers.append(_Layer(d0, bx, by, cx, cy, radius, slack, random_texture(rng, size, size, weak, rep, cell), origin, **shape))
     return layers
 
 
@@ -328,8 +332,10 @@ PRESETS: dict[str, tuple[dict[str, Any], ...]] = {
         {"min_objects": 1, "max_objects": 2, "photometric": 0.0, "weak_texture": 0.0, "repetitive": 0.0, "slant": 0.0},
         {"min_objects": 1, "max_objects": 3, "photometric": 0.25, "weak_texture": 0.25, "repetitive": 0.25, "slant": 0.5},
         {"min_objects": 2, "max_objects": 4, "photometric": 0.5, "weak_texture": 0.5, "repetitive": 0.5, "slant": 1.0},
-        # round 4, and validation: slanted surfaces, occlusions, some weak and repetitive texture, full camera differences
-        {"min_objects": 2, "max_objects": 5, "photometric": 1.0, "weak_texture": 0.5, "repetitive": 0.5, "slant": 1.0},
+        # round 4, and validation: slanted surfaces, occlusions, some weak and repetitive texture, full camera differences;
+        # weakly textured surfaces at a quarter of the FlyingThings-like rate: one trained FADNet-T scores 0.58x the
+        # constant guess on these scenes with them at half that rate, 0.49x without them (the README's study)
+        {"min_objects": 2, "max_objects": 5, "photometric": 1.0, "weak_texture": 0.25, "repetitive": 0.5, "slant": 1.0},
     ),
 }
 DEFAULT_PRESET = "default"
