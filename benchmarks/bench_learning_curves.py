@@ -36,8 +36,11 @@ from fadnet_nas.training import TrainConfig, Trainer, load_schedule
 from fadnet_nas.training.schedule import scaled_schedule
 
 #: name -> (what it tests, overrides). Keys: preset, data (SyntheticConfig fields), crop, batch, lr,
-#: warmup (steps), amsgrad (False: plain Adam), head ("prior": disparity heads start at the data's median), weights ("flat": equal
+#: warmup (steps), amsgrad (False: plain Adam), ema (the moving average's decay, None: none), amp (bf16 autocast
+#: on the CPU), lengths and decays (steps and halvings per round), stage_data (SyntheticConfig fields per round), head ("prior": disparity heads start at the data's median), weights ("flat": equal
 #: weights over the seven scales in every round), jitter (False: no colour jitter), spec.
+PREVIOUS: dict[str, Any] = {"ema": None, "lengths": (200, 200, 200, 700), "decays": (1, 1, 1, 1),
+                            "stage_data": ({}, {}, {}, {"weak_texture": 0.5})}
 EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
     "legacy": ("the FlyingThings-like set that was the default (3-8 objects, max disp W/4)", {"preset": "flyingthings"}),
     "legacy-prior": ("legacy data, heads start at the median disparity", {"preset": "flyingthings", "head": "prior"}),
@@ -69,7 +72,7 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
     "sanity-r4long": ("sanity data, rounds of 150/150/150/600 steps", {"preset": "sanity", "lengths": (150, 150, 150, 600)}),
     "sanity-flat": ("sanity data, equal loss weights at every scale in every round", {"preset": "sanity", "weights": "flat"}),
     "sanity-wide": ("sanity scenes with max disparity W/4", {"preset": "sanity", "data": {"max_disp": 64.0}}),
-    "default": ("the new default: the curriculum preset and the synthetic schedule", {}),
+    "default": ("the default: the curriculum preset and the synthetic schedule (200/200/200/900, moving average)", {}),
     "default-v1": ("the curriculum preset, rounds 250/250/250/1000 at lr 1e-3 (first version)",
                    {"lengths": (250, 250, 250, 1000), "lr": 1e-3}),
     "default-v1-adam": ("default-v1 with plain Adam instead of AMSGrad",
@@ -78,6 +81,19 @@ EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {
                           {"lengths": (250, 250, 250, 1000), "lr": 2e-3}),
     "proxy": ("the search's proxy: the default data and schedule scaled to 400 steps", {"total": 400}),
     "proxy-64x128": ("the search's proxy at the old 64x128 crops", {"total": 400, "crop": (64, 128)}),
+    # the default before the weights' moving average: rounds 200/200/200/700, one halving per round,
+    # round 4 and validation with weakly textured surfaces at 0.5
+    "previous-default": ("the previous default (200/200/200/700, one halving a round, no moving average, weak texture 0.5)",
+                         PREVIOUS),
+    "previous-bf16": ("previous-default trained under bf16 autocast (AMX)", {**PREVIOUS, "amp": True}),
+    "previous-r4decay2": ("previous-default, round 4 halving its rate twice (as the paper's 30 epochs every 10)",
+                          {**PREVIOUS, "decays": (1, 1, 1, 2)}),
+    "previous-r4-900-decay2": ("previous-r4decay2 with rounds 200/200/200/900",
+                               {**PREVIOUS, "lengths": (200, 200, 200, 900), "decays": (1, 1, 1, 2)}),
+    "previous-coarse1": ("previous-default, round 1's noise textures no finer than 8 px (the correlation's stride)",
+                         {**PREVIOUS, "stage_data": ({"texture_cell": 8}, {}, {}, {"weak_texture": 0.5})}),
+    "default-short-early": ("the default with rounds 150/150/150/1050 (the same 1500 steps)",
+                            {"lengths": (150, 150, 150, 1050), "decays": (1, 1, 1, 2)}),
     "default-flyingthings": ("the FlyingThings-like set with the new synthetic schedule", {"preset": "flyingthings"}),
 }
 
@@ -108,6 +124,9 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     crop = tuple(overrides.get("crop", (args.height, args.width)))
     preset = overrides.get("preset", "default")
     stages = synthetic_stages(preset, crop[0], crop[1], **overrides.get("data", {}))
+    if "stage_data" in overrides:  # SyntheticConfig fields per round (the last entry repeats)
+        extra = list(overrides["stage_data"])
+        stages = tuple(dataclasses.replace(stage, **extra[min(i, len(extra) - 1)]) for i, stage in enumerate(stages))
     train = SyntheticStereo(args.train_samples, "train", seed=0, stages=stages)
     val = SyntheticStereo(args.val_samples, "val", seed=0, transform=EvalTransform(), stages=stages[-1:])
     schedule = load_schedule("synthetic")
@@ -121,6 +140,8 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
             schedule, rounds=tuple(dataclasses.replace(r, warmup=overrides["warmup"]) for r in schedule.rounds))
     if "amsgrad" in overrides:
         schedule = dataclasses.replace(schedule, amsgrad=overrides["amsgrad"])
+    if "ema" in overrides:  # the decay of the weights' moving average (None: none)
+        schedule = dataclasses.replace(schedule, ema=overrides["ema"])
     if overrides.get("weights") == "flat":
         schedule = _same_weights(schedule, (1.0,) * 7)
     if overrides.get("weights") == "final":  # round 4's weights (full resolution only) in every round
@@ -130,10 +151,13 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     if "lengths" in overrides:  # steps per round; the decay keeps its place (halved twice per 300 steps)
         schedule = dataclasses.replace(schedule, rounds=tuple(
             dataclasses.replace(r, steps=n, lr_decay_every=max(1, n // 2)) for r, n in zip(schedule.rounds, overrides["lengths"])))
+    if "decays" in overrides:  # halvings of the learning rate in each round (the default: one, mid-round)
+        schedule = dataclasses.replace(schedule, rounds=tuple(
+            dataclasses.replace(r, lr_decay_every=max(1, r.steps // (n + 1))) for r, n in zip(schedule.rounds, overrides["decays"])))
     config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=overrides.get("batch", args.batch_size),
                          crop_size=crop, seed=args.seed, val_samples=args.val_samples, progress=args.progress,
                          report=False, curve_every=args.every, curve_samples=args.val_samples,
-                         jitter=overrides.get("jitter", True))
+                         jitter=overrides.get("jitter", True), amp=overrides.get("amp"))
     trainer = Trainer(config, train, val)
     if overrides.get("head") == "prior":
         _start_at_median(trainer, train, spec.max_disp)
@@ -141,7 +165,7 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     started = time.time()
     trainer.run()
     seconds = time.time() - started
-    final = evaluate(trainer.module, val, "synthetic", "cpu", spec.max_disp)
+    final = evaluate(trainer.evaluated, val, "synthetic", "cpu", spec.max_disp)
     curve = [{"step": p["global_step"], "round": p["round"], "train_epe": round(p["train_epe"], 4),
               "val_epe": round(p["val_epe"], 4)} for p in trainer.curve]
     rounds = [round(s.val_epe, 4) if s.val_epe is not None else None for s in trainer.summaries]

@@ -6,7 +6,7 @@ continues where it stopped when run again.
 
 Examples::
 
-    python -m fadnet_nas.train --spec spaces/fadnet-t.yaml                 # synthetic data, ~10 min on 2 cores
+    python -m fadnet_nas.train --spec spaces/fadnet-t.yaml                 # synthetic data, ~9 min on 2 cores
     python -m fadnet_nas.train --spec studies/best.yaml --data sceneflow:/data/sceneflow --height 384 --width 768
     python -m fadnet_nas.train --spec fadnet-t -o runs/t --resume          # continue a stopped run
     python -m fadnet_nas.train --spec studies/best.yaml --init studies/best.pth   # start from trained weights
