@@ -37,8 +37,9 @@ from fadnet_nas.training.schedule import scaled_schedule
 
 #: name -> (what it tests, overrides). Keys: preset, data (SyntheticConfig fields), crop, batch, lr,
 #: warmup (steps), amsgrad (False: plain Adam), ema (the moving average's decay, None: none), amp (bf16 autocast
-#: on the CPU), lengths and decays (steps and halvings per round), stage_data (SyntheticConfig fields per round), head ("prior": disparity heads start at the data's median), weights ("flat": equal
-#: weights over the seven scales in every round), jitter (False: no colour jitter), spec.
+#: on the CPU), lengths and decays (steps and halvings per round), stage_data (SyntheticConfig fields per round),
+#: head ("prior": disparity heads start at the data's median), weights ("flat": equal weights over the seven
+#: scales in every round), jitter (False: no colour jitter), spec.
 PREVIOUS: dict[str, Any] = {"ema": None, "lengths": (200, 200, 200, 700), "decays": (1, 1, 1, 1),
                             "stage_data": ({}, {}, {}, {"weak_texture": 0.5})}
 EXPERIMENTS: dict[str, tuple[str, dict[str, Any]]] = {

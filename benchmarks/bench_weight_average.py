@@ -21,9 +21,9 @@ import dataclasses
 import time
 
 import torch
+from _report import write_json
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
-from _report import write_json
 from fadnet_nas.data import EvalTransform, SyntheticStereo
 from fadnet_nas.data.synthetic import synthetic_stages
 from fadnet_nas.evaluation import constant_guess, evaluate
@@ -58,7 +58,7 @@ def main() -> None:
     average = AveragedModel(trainer.module, multi_avg_fn=get_ema_multi_avg_fn(args.decay), use_buffers=True)
     step, point, rows = trainer._train_step, trainer._curve_point, []
 
-    def train_step(batch, weights):  # noqa: ANN001, ANN202
+    def train_step(batch, weights):
         out = step(batch, weights)
         average.update_parameters(trainer.module)
         return out
