@@ -216,18 +216,21 @@ def test_the_default_preset_is_a_curriculum_and_the_data_set_validates_on_its_la
 
 
 def test_texture_cell_sets_the_finest_feature_of_noise_textures() -> None:
-    def fine_energy(config: SyntheticConfig) -> float:
-        # the energy a 1/8 downsampling loses: the image minus its 8x8-blurred self
+    from fadnet_nas.data.textures import random_texture
+
+    def fine_energy(min_cell: int) -> float:
+        # the energy an 8x8 average (a 1/8 downsampling) loses, over noise textures of many seeds
         shares = []
-        for i in range(6):
-            image = generate_sample(i, config=config).left.mean(axis=2)
-            shares.append(float(np.mean((image - cv2.blur(image, (8, 8))) ** 2)))
+        for seed in range(8):
+            image = random_texture(np.random.default_rng(seed), 128, 256, weak=0.0, repetitive=0.0, min_cell=min_cell)
+            gray = image.mean(axis=2)
+            shares.append(float(np.mean((gray - cv2.blur(gray, (8, 8))) ** 2)))
         return float(np.mean(shares))
 
-    noise_only = {"height": 128, "width": 256, "weak_texture": 0.0, "repetitive": 0.0, "photometric": 0.0}
-    coarse, every = SyntheticConfig(**noise_only, texture_cell=8), SyntheticConfig(**noise_only)
-    assert fine_energy(coarse) < 0.5 * fine_energy(every)
-    # the default draws the same samples as before the knob existed
+    assert fine_energy(8) < 0.5 * fine_energy(2)
+    # the config passes it through to every surface; the default draws the same samples as before the knob existed
+    coarse = SyntheticConfig(128, 256, texture_cell=8)
+    assert not np.array_equal(generate_sample(2, config=coarse).left, generate_sample(2, config=SMALL).left)
     assert np.array_equal(generate_sample(2, config=SyntheticConfig(128, 256, texture_cell=2)).left,
                           generate_sample(2, config=SMALL).left)
     with pytest.raises(ValueError, match="texture_cell must be in"):
