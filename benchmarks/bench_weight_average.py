@@ -7,7 +7,7 @@ models on the same 50 validation pairs, as a multiple of the best constant guess
 
 - the raw weights with their BN running statistics (what validation scored before);
 - the raw weights with BN statistics re-estimated on 16 fixed training batches ("precise BN");
-- an exponential moving average of weights and BN statistics (``--decay``, as ``AveragedModel``);
+- the trainer's exponential moving average of weights and BN statistics (``ema: --decay``);
 - that average with re-estimated BN statistics.
 
     python benchmarks/bench_weight_average.py --json benchmarks/results/weight_average.json
@@ -22,7 +22,6 @@ import time
 
 import torch
 from _report import write_json
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from fadnet_nas.data import EvalTransform, SyntheticStereo
 from fadnet_nas.data.synthetic import synthetic_stages
@@ -47,7 +46,7 @@ def main() -> None:
     train = SyntheticStereo(1000, "train", seed=0, stages=stages)
     val = SyntheticStereo(50, "val", seed=0, transform=EvalTransform(), stages=stages[-1:])
     schedule = load_schedule("synthetic")
-    schedule = dataclasses.replace(schedule, ema=None, rounds=tuple(
+    schedule = dataclasses.replace(schedule, ema=args.decay, rounds=tuple(
         dataclasses.replace(r, steps=n, lr_decay_every=n // (k + 1))
         for r, n, k in zip(schedule.rounds, (200, 200, 200, 700), (1, 1, 1, 2))))
     config = TrainConfig(spec=spec, schedule=schedule, out_dir=None, batch_size=4, crop_size=(128, 256), seed=0,
@@ -55,13 +54,7 @@ def main() -> None:
     trainer = Trainer(config, train, val)
     floor = constant_guess(val, "synthetic", spec.max_disp, 50)
     calibration = calibration_batches(SyntheticStereo(1000, "train", seed=0, stages=stages[-1:]), (128, 256), 16, 4)
-    average = AveragedModel(trainer.module, multi_avg_fn=get_ema_multi_avg_fn(args.decay), use_buffers=True)
-    step, point, rows = trainer._train_step, trainer._curve_point, []
-
-    def train_step(batch, weights):
-        out = step(batch, weights)
-        average.update_parameters(trainer.module)
-        return out
+    point, rows = trainer._curve_point, []
 
     def ratio(model: torch.nn.Module, recalibrate: bool) -> float:
         model = copy.deepcopy(model)
@@ -72,12 +65,14 @@ def main() -> None:
     def curve_point() -> None:
         point()
         if trainer.position.global_step >= args.from_step:
-            rows.append({"step": trainer.position.global_step, "raw": round(trainer.curve[-1]["val_epe"] / floor.epe, 3),
-                         "raw_precise_bn": ratio(trainer.module, True), "average": ratio(average.module, False),
-                         "average_precise_bn": ratio(average.module, True)})
+            # the curve point scored the average (trainer.evaluated); trainer.module holds the raw weights
+            rows.append({"step": trainer.position.global_step, "raw": ratio(trainer.module, False),
+                         "raw_precise_bn": ratio(trainer.module, True),
+                         "average": round(trainer.curve[-1]["val_epe"] / floor.epe, 3),
+                         "average_precise_bn": ratio(trainer.evaluated, True)})
             print(rows[-1], flush=True)
 
-    trainer._train_step, trainer._curve_point = train_step, curve_point
+    trainer._curve_point = curve_point
     started = time.time()
     trainer.run()
     result = {"decay": args.decay, "constant_epe": round(floor.epe, 3), "seconds": round(time.time() - started, 1),
