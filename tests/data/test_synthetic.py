@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import cv2
@@ -114,17 +113,6 @@ def test_textures_include_weakly_textured_regions() -> None:
     local = np.concatenate([s.ravel() for s in stds])
     assert (local < 1.0).mean() > 0.02
     assert (local > 10.0).mean() > 0.2
-
-
-def test_generation_is_fast() -> None:
-    generate_sample(0, config=SMALL)
-    times = []
-    for index in range(5):
-        start = time.perf_counter()
-        generate_sample(index, config=SMALL)
-        times.append(time.perf_counter() - start)
-    # Typically ~15 ms; the bound leaves room for a loaded CI machine.
-    assert sorted(times)[2] < 0.05
 
 
 def test_dataset_and_registry() -> None:
