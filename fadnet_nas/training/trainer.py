@@ -76,7 +76,7 @@ class TrainConfig:
     progress: bool = True
     data_name: str = "synthetic"
     report: bool = True  # print one line per epoch
-    #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs and the train EPE
+    #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs, at most ``val_samples``, and the train EPE
     #: since the last point); None: about 40 points over a run that writes a folder, none in memory; 0: none
     curve_every: int | None = None
     curve_samples: int = 16
@@ -454,10 +454,12 @@ class Trainer:
         return max(1, total // 40)
 
     def _curve_point(self) -> None:
-        """Validation EPE on the first ``curve_samples`` validation pairs (held in memory), and train EPE."""
+        """Validation EPE on the first ``curve_samples`` validation pairs (held in memory; never more than
+        ``val_samples``), and train EPE."""
         cfg = self.config
         if self._curve_data is None:
             count = min(cfg.curve_samples, len(self.val_data)) if self.val_data is not None else 0
+            count = min(count, cfg.val_samples) if cfg.val_samples else count
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import errno
+import math
 
 import pytest
 import torch
@@ -243,3 +244,12 @@ def test_a_resumed_run_draws_the_same_learning_curve(tmp_path):
     rows = list(csv.DictReader((tmp_path / "run" / "curve.csv").open()))
     assert [int(r["global_step"]) for r in rows] == [2, 4, 6, 8, 10, 12]
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 0
+
+
+def test_the_learning_curve_scores_no_more_pairs_than_validation(tmp_path):
+    val = build_dataset("synthetic:3", "val", EvalTransform(), synthetic=SyntheticConfig(64, 128))
+    trainer = _trainer(tmp_path / "run", steps=1, val=val)  # val_samples=2 of the 3 pairs
+    trainer.config.curve_every = 1  # curve_samples stays at its default, 16
+    trainer.run()
+    assert len(trainer._curve_data) == 2
+    assert len(trainer.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.curve)
