@@ -21,7 +21,7 @@ lint: install
 	$(PY) -m ruff check .
 
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 # make bench RELEASED=/path/to/FADNet-PP adds the released code's column (a checkout of HKBU-HPML/FADNet-PP)
 bench: install

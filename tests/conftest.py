@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one worker per core (``pytest -n 2``): each worker, and every process it starts, runs torch on
+    # one thread, so that two workers do not oversubscribe the cores (oneDNN slows down sharply when they do)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 
 @pytest.fixture
