@@ -35,6 +35,9 @@ from .training import Sandwich, SupernetTrainer
 
 DEFAULT_ROOT = Path("studies") / "supernets"
 MANIFEST = "supernet.json"
+#: learning-curve points of a supernet's training: each scores the widest subnet on the validation pairs,
+#: 2.2 s on an E6/D6 supernet at 128x256 on a 2-core VM, so the trainer's 40 took about 8 % of the training
+CURVE_POINTS = 12
 
 
 @dataclass(frozen=True)
@@ -189,7 +192,8 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
     config = TrainConfig(spec=widest, schedule=settings.resolved_schedule(), out_dir=folder,
                          batch_size=settings.batch_size, crop_size=settings.crop, device=device, seed=settings.seed,
                          workers=workers, val_samples=settings.val_samples, progress=progress, report=report,
-                         data_name=settings.data.split(":")[0], rank=rank, world_size=world_size)
+                         data_name=settings.data.split(":")[0], rank=rank, world_size=world_size,
+                         curve_points=CURVE_POINTS)
     trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
     if (folder / "last.pth").is_file():
         try:

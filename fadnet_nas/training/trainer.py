@@ -77,8 +77,10 @@ class TrainConfig:
     data_name: str = "synthetic"
     report: bool = True  # print one line per epoch
     #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs, at most ``val_samples``, and the train EPE
-    #: since the last point); None: about 40 points over a run that writes a folder, none in memory; 0: none
+    #: since the last point); None: about ``curve_points`` points over a run that writes a folder, none in memory; 0: none
     curve_every: int | None = None
+    #: about how many curve points a run gets when ``curve_every`` is None
+    curve_points: int = 40
     curve_samples: int = 16
     jitter: bool = True  # colour jitter of the training crops
     #: start from the weights of this checkpoint (ours, a final.pth/last.pth, or a released one) instead of the
@@ -451,7 +453,7 @@ class Trainer:
         if not self.writes or self.val_data is None:
             return 0
         total = sum(math.prod(r.length(steps_per_epoch)) for r in cfg.schedule.rounds)
-        return max(1, total // 40)
+        return max(1, total // max(1, cfg.curve_points))
 
     def _curve_point(self) -> None:
         """Validation EPE on the first ``curve_samples`` validation pairs (held in memory; never more than
