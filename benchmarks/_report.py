@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import platform
 from pathlib import Path
 from typing import Any
 
@@ -14,3 +15,20 @@ def write_json(path: Path | None, results: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(results, indent=2, default=list) + "\n")
     print(f"wrote {path}")
+
+
+def cpu_description() -> str:
+    """The CPU's model name and the vector/matrix extensions that decide conv speed (Linux: /proc/cpuinfo).
+
+    Speed-ups are only comparable on the same CPU: with AMX, bf16 convolutions run on matrix units;
+    without it, bf16 is emulated and slower than fp32.
+    """
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    wanted = ["avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_bf16"]
+    return f"{fields.get('model name', platform.machine())} ({' '.join(f for f in wanted if f in flags) or 'no AVX2'})"

@@ -24,7 +24,6 @@ before anything is timed, so the released code runs with it too.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import sys
 import time
@@ -33,7 +32,7 @@ import warnings
 from pathlib import Path
 
 import torch
-from _report import write_json
+from _report import cpu_description, write_json
 
 import fadnet_nas
 from fadnet_nas.cost.macs import fvcore_macs
@@ -90,10 +89,11 @@ def main() -> None:
     released_cls = load_released(args.released) if args.released else None
     runtimes = [Runtime(*label.split("/")) for label in args.backends.split(",")]
     peaks = {"fp32": matmul_peak_flops(torch.float32), "bf16": matmul_peak_flops(torch.bfloat16)}
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}; "
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_description()}; "
           f"matmul 2048^3: fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s", flush=True)
-    results = {"torch": torch.__version__, "threads": torch.get_num_threads(), "height": args.height, "width": args.width,
-               "repeats": args.repeats, "peak_gflops": {k: v / 1e9 for k, v in peaks.items()}, "variants": {}}
+    results = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpu": cpu_description(),
+               "height": args.height, "width": args.width, "repeats": args.repeats,
+               "peak_gflops": {k: v / 1e9 for k, v in peaks.items()}, "variants": {}}
     print(f"{'variant':9} {'runtime':17} {'ms':>8} {'vs released':>11} {'GMAC/s':>7} {'%fp32pk':>7} {'%bf16pk':>7} "
           f"{'max|diff|':>9}", flush=True)
     for name in args.variants.split(","):
