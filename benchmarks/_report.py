@@ -27,8 +27,7 @@ def cpu_description() -> str:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
         return platform.processor() or platform.machine()
-    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    fields = {key.strip(): value.strip() for key, value in (line.split(":", 1) for line in text.splitlines() if ":" in line)}
     flags = set(fields.get("flags", "").split())
-    wanted = ["avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_bf16"]
-    return f"{fields.get('model name', platform.machine())} ({' '.join(f for f in wanted if f in flags) or 'no AVX2'})"
+    found = [f for f in ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_bf16") if f in flags]
+    return f"{fields.get('model name', platform.machine())} ({' '.join(found) or 'no AVX2, AVX-512 or AMX'})"
