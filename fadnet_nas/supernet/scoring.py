@@ -18,7 +18,7 @@ from torch.utils.data import Dataset
 from ..data import TrainTransform
 from ..deploy.runtime import Runtime, prepare
 from ..evaluation import evaluate
-from ..training.trainer import _mix
+from ..training.batches import mix_seed
 from .slicing import Supernet
 
 
@@ -32,8 +32,8 @@ def calibration_batches(train_data: Dataset, crop: tuple[int, int], batches: int
     for b in range(batches):
         items = []
         for s in range(batch_size):
-            index = _mix(seed, 0xCA11B, b, s) % len(train_data)
-            generator = torch.Generator().manual_seed(_mix(seed, 0xCA11B, b, s, 1))
+            index = mix_seed(seed, 0xCA11B, b, s) % len(train_data)
+            generator = torch.Generator().manual_seed(mix_seed(seed, 0xCA11B, b, s, 1))
             items.append(TrainTransform(crop, None, generator)(train_data[int(index)]))
         out.append((torch.stack([i["left"] for i in items]), torch.stack([i["right"] for i in items])))
     return out

@@ -25,8 +25,8 @@ from ..errors import TrainingError
 from ..evaluation.metrics import epe as epe_metric
 from ..spec import Spec
 from ..training import TrainConfig, Trainer
+from ..training.batches import mix_seed
 from ..training.losses import fadnet_loss
-from ..training.trainer import _mix
 from .slicing import Pair, Supernet
 
 
@@ -76,7 +76,7 @@ class SupernetTrainer(Trainer):
         others = [p for p in self.pairs if p not in chosen]
         count = min(self.sandwich.random_subnets, len(others))
         if count:
-            rng = np.random.default_rng(_mix(self.config.seed, round_index, epoch, step, 0x5A4D))
+            rng = np.random.default_rng(mix_seed(self.config.seed, round_index, epoch, step, 0x5A4D))
             chosen += [others[i] for i in sorted(rng.choice(len(others), size=count, replace=False))]
         return chosen
 

@@ -2,7 +2,9 @@
 
 - :mod:`.losses`   — the FADNet++ multi-scale loss on both networks' seven outputs;
 - :mod:`.schedule` — the four rounds (loss weights, length, learning rate) as a YAML-able object;
-- :mod:`.trainer`  — the loop: deterministic batches, atomic checkpoints, exact resume, DDP;
+- :mod:`.batches`  — the samples and augmentation of every step, as functions of its position;
+- :mod:`.state`    — what a run records of its init file, random state and weights (checksum);
+- :mod:`.trainer`  — the loop: atomic checkpoints, exact resume, DDP, NaN guard, moving average, curve;
 - :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.
 """
 

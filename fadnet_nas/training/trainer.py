@@ -25,11 +25,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import io
 import json
 import math
-import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,17 +41,19 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ..data import ColorJitter, StereoSample, TrainTransform
-from ..errors import CorruptSampleError, TrainingError
+from ..data import ColorJitter, TrainTransform
+from ..errors import TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..evaluation.metrics import epe as epe_metric
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
-from ..model.checkpoint import check_recorded_spec, load_checkpoint, read_checkpoint
+from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
+from .batches import PositionedSamples, collate_batch, mix_seed, step_indices
 from .curve import plot_learning_curve
 from .losses import fadnet_loss
 from .schedule import Schedule, schedule_from_dict
+from .state import describe_init, load_init, rng_state, set_rng_state, weights_checksum
 
 
 @dataclass
@@ -109,109 +109,6 @@ class RoundSummary:
     val_epe: float | None
     val_d1_all: float | None
     seconds: float
-
-
-def _mix(*values: int) -> int:
-    """A stable 63-bit seed from integers (Python's hash of ints is not mixed enough)."""
-    digest = hashlib.blake2b(np.asarray(values, dtype=np.int64).tobytes(), digest_size=8).digest()
-    return int.from_bytes(digest, "little") & (2**63 - 1)
-
-
-def step_indices(n: int, global_batch: int, steps: int, seed: int, round_index: int, epoch: int) -> np.ndarray:
-    """Sample indices of every step of an epoch, ``(steps, global_batch)``: shuffled passes."""
-    rng = np.random.default_rng(_mix(seed, round_index, epoch))
-    needed = steps * global_batch
-    passes = [rng.permutation(n) for _ in range(math.ceil(needed / n))]
-    return np.concatenate(passes)[:needed].reshape(steps, global_batch)
-
-
-class _PositionedSamples(Dataset):
-    """Items ``(index, augmentation seed)`` of a base data set, augmented deterministically."""
-
-    def __init__(self, base: Dataset, transform: TrainTransform, items: list[tuple[int, int]]) -> None:
-        self.base, self.transform, self.items = base, transform, items
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def __getitem__(self, i: int) -> Any:
-        index, seed = self.items[i]
-        try:
-            sample = self.base[int(index)]
-        except CorruptSampleError as exc:
-            return {"corrupt": str(exc)}
-        if not isinstance(sample, StereoSample):
-            raise TypeError("training data sets must be built without a transform")
-        generator = torch.Generator().manual_seed(seed)
-        return dataclasses.replace(self.transform, generator=generator)(sample)
-
-
-def _collate(items: list[dict]) -> dict:
-    good = [item for item in items if "corrupt" not in item]
-    batch: dict[str, Any] = torch.utils.data.default_collate(good) if good else {}
-    batch["corrupt"] = [item["corrupt"] for item in items if "corrupt" in item]
-    return batch
-
-
-def _rng_state() -> dict[str, Any]:
-    """The global generators' states as tensors and plain data (what ``weights_only`` loading reads)."""
-    name, key, pos, has_gauss, cached = np.random.get_state()
-    numpy_state = {"name": str(name), "key": torch.from_numpy(np.asarray(key, dtype=np.int64)), "pos": int(pos),
-                   "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
-    state = {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    random.setstate(state["python"])
-    n = state["numpy"]
-    np.random.set_state((n["name"], n["key"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def file_digest(path: str | Path) -> str:
-    """The first 16 hex digits of the SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
-def load_init(model: torch.nn.Module, path: str | Path, spec: Spec, trust: bool = False) -> dict[str, str]:
-    """Load the weights of checkpoint ``path`` into ``model`` (built from ``spec``); returns the record
-    ``{"path", "sha256"}`` a run keeps of it.
-
-    A checkpoint that records a spec of another network is refused, naming both specs and hashes;
-    one that does not fit ``model`` is refused naming its missing and mis-shaped tensors (each a
-    one-line :class:`~fadnet_nas.errors.CheckpointError` that names the file).
-    """
-    state = read_checkpoint(path, trust)
-    check_recorded_spec(state, spec, str(path))
-    load_checkpoint(model, state, source=str(path))
-    return {"path": str(path), "sha256": file_digest(path)}
-
-
-def _describe_init(record: dict[str, str] | None) -> str:
-    return f"{record['path']} (sha256 {record['sha256']})" if record else "the seed's random weights"
-
-
-def weights_checksum(model: torch.nn.Module) -> str:
-    """SHA-256 of the parameters: equal on every rank after DDP steps.
-
-    Buffers (BatchNorm running statistics) are left out: each rank updates its own in its
-    forward, and DistributedDataParallel re-broadcasts rank 0's before every forward, which
-    are also the ones rank 0 saves.
-    """
-    h = hashlib.sha256()
-    for name, tensor in sorted(model.named_parameters()):
-        h.update(name.encode())
-        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()[:16]
 
 
 class Trainer:
@@ -324,7 +221,7 @@ class Trainer:
             "scaler": self.scaler.state_dict(),
             **({"ema": self.ema.state_dict()} if self.ema is not None else {}),
             "position": dataclasses.asdict(self.position),
-            "rng": _rng_state(),
+            "rng": rng_state(),
             "spec": self.config.spec.to_dict(),
             "schedule": self.config.schedule.to_dict(),
             "history": self.history,
@@ -380,8 +277,8 @@ class Trainer:
         self._check_extra_state(state)
         recorded = state.get("init")
         if self.config.init is not None and (recorded or {}).get("sha256") != (self.init or {}).get("sha256"):
-            raise TrainingError(f"{self.checkpoint_path}: the run started from {_describe_init(recorded)}, "
-                                f"not from {_describe_init(self.init)}; resume with the same init file or start a new run folder")
+            raise TrainingError(f"{self.checkpoint_path}: the run started from {describe_init(recorded)}, "
+                                f"not from {describe_init(self.init)}; resume with the same init file or start a new run folder")
         self.init = recorded
         self.module.load_state_dict(state["state_dict"])
         self.optimizer.load_state_dict(state["optimizer"])
@@ -394,7 +291,7 @@ class Trainer:
         self._curve_epes = list(state.get("curve_window", []))
         self.summaries = [RoundSummary(**s) for s in state["summaries"]]
         self.skipped = list(state.get("skipped", []))
-        _set_rng_state(state["rng"])
+        set_rng_state(state["rng"])
 
     # the loop -----------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
@@ -404,12 +301,12 @@ class Trainer:
         items = []
         for step in range(first_step, steps):
             for slot in range(cfg.rank * cfg.batch_size, (cfg.rank + 1) * cfg.batch_size):
-                items.append((int(indices[step, slot]), _mix(cfg.seed, round_index, epoch, step, slot)))
+                items.append((int(indices[step, slot]), mix_seed(cfg.seed, round_index, epoch, step, slot)))
         transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter) if cfg.jitter else None)
         # a curriculum (synthetic presets with stages) gives each round its own samples
         base = self.train_data.for_round(round_index) if hasattr(self.train_data, "for_round") else self.train_data
-        return DataLoader(_PositionedSamples(base, transform, items), batch_size=cfg.batch_size,
-                          num_workers=cfg.workers, collate_fn=_collate, pin_memory=self.device.type == "cuda")
+        return DataLoader(PositionedSamples(base, transform, items), batch_size=cfg.batch_size,
+                          num_workers=cfg.workers, collate_fn=collate_batch, pin_memory=self.device.type == "cuda")
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
         left = batch["left"].to(self.device, non_blocking=True)

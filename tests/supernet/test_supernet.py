@@ -17,7 +17,7 @@ from fadnet_nas.supernet.store import SupernetSettings, find_supernet, open_trai
 from fadnet_nas.supernet.training import Sandwich, SupernetTrainer
 from fadnet_nas.training import TrainConfig, load_schedule
 from fadnet_nas.training.schedule import scaled_schedule
-from fadnet_nas.training.trainer import weights_checksum
+from fadnet_nas.training.state import weights_checksum
 
 BASE = fadnet_nas.variant("fadnet++")
 PAIRS = [(1, 1), (2, 1), (1, 3), (3, 2)]

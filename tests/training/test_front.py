@@ -14,7 +14,8 @@ import fadnet_nas
 from fadnet_nas import cli, train
 from fadnet_nas.errors import SpecError
 from fadnet_nas.training.front import load_front
-from fadnet_nas.training.trainer import Trainer, file_digest
+from fadnet_nas.training.state import file_digest
+from fadnet_nas.training.trainer import Trainer
 
 SPEC = fadnet_nas.variant("fadnet-t").replace(name="tiny", encoder_ratio=1, decoder_ratio=1)
 A, B = SPEC.replace(name="st-a"), SPEC.replace(name="st-b", decoder_ratio=2)

@@ -14,7 +14,8 @@ from fadnet_nas import cli, train
 from fadnet_nas.data import SyntheticConfig, build_dataset
 from fadnet_nas.errors import CheckpointError, TrainingError
 from fadnet_nas.training.schedule import load_schedule
-from fadnet_nas.training.trainer import TrainConfig, Trainer, file_digest
+from fadnet_nas.training.state import file_digest
+from fadnet_nas.training.trainer import TrainConfig, Trainer
 
 from ..helpers import stop_after_updates
 

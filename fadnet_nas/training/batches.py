@@ -1,0 +1,64 @@
+"""The batches of a training run, as functions of their position.
+
+The samples of every step and the random numbers of their augmentation are functions of
+(seed, round, epoch, step, slot), not of a generator's state, so a run resumed from any
+checkpoint (or split over DDP ranks) draws exactly the batches the uninterrupted run would.
+A sample that cannot be read is passed on as ``{"corrupt": message}``; the trainer skips and
+counts it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..data import StereoSample, TrainTransform
+from ..errors import CorruptSampleError
+
+
+def mix_seed(*values: int) -> int:
+    """A stable 63-bit seed from integers (Python's hash of ints is not mixed enough)."""
+    digest = hashlib.blake2b(np.asarray(values, dtype=np.int64).tobytes(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") & (2**63 - 1)
+
+
+def step_indices(n: int, global_batch: int, steps: int, seed: int, round_index: int, epoch: int) -> np.ndarray:
+    """Sample indices of every step of an epoch, ``(steps, global_batch)``: shuffled passes."""
+    rng = np.random.default_rng(mix_seed(seed, round_index, epoch))
+    needed = steps * global_batch
+    passes = [rng.permutation(n) for _ in range(math.ceil(needed / n))]
+    return np.concatenate(passes)[:needed].reshape(steps, global_batch)
+
+
+class PositionedSamples(Dataset):
+    """Items ``(index, augmentation seed)`` of a base data set, augmented deterministically."""
+
+    def __init__(self, base: Dataset, transform: TrainTransform, items: list[tuple[int, int]]) -> None:
+        self.base, self.transform, self.items = base, transform, items
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> Any:
+        index, seed = self.items[i]
+        try:
+            sample = self.base[int(index)]
+        except CorruptSampleError as exc:
+            return {"corrupt": str(exc)}
+        if not isinstance(sample, StereoSample):
+            raise TypeError("training data sets must be built without a transform")
+        generator = torch.Generator().manual_seed(seed)
+        return dataclasses.replace(self.transform, generator=generator)(sample)
+
+
+def collate_batch(items: list[dict]) -> dict:
+    good = [item for item in items if "corrupt" not in item]
+    batch: dict[str, Any] = torch.utils.data.default_collate(good) if good else {}
+    batch["corrupt"] = [item["corrupt"] for item in items if "corrupt" in item]
+    return batch
