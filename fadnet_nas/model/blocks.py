@@ -147,3 +147,32 @@ def encoder_block(kind: str, in_channels: int, out_channels: int, stride: int = 
     """A residual or plain encoder block, as the spec's ``block`` says."""
     cls = ResBlock if kind == "residual" else PlainBlock
     return cls(in_channels, out_channels, stride, provisioned_in)
+
+
+class _RaisableReLU(torch.autograd.Function):
+    """ReLU forward; backward also passes, where the input is <= 0, the part of the gradient that raises it."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:  # noqa: ANN001 - autograd context
+        ctx.save_for_backward(x)
+        return x.clamp_min(0)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # noqa: ANN001
+        (x,) = ctx.saved_tensors
+        return torch.where(x > 0, grad, grad.clamp_max(0))
+
+
+def disparity_relu(x: torch.Tensor, training: bool) -> torch.Tensor:
+    """The ReLU on the networks' output disparities, whose output cannot die in training.
+
+    The forward is exactly ``relu`` (released outputs, exports and compiled graphs are unchanged).
+    With a plain ReLU, an output map pushed below zero at every pixel gets no gradient and stays
+    there: in round 4, where only the full-resolution output is in the loss, a run that gets there
+    stays at the EPE of predicting 0 for good. Here a pixel at or below zero still receives a
+    gradient that would raise it (a loss that wants a larger disparity there), never one that lowers it.
+    Outside training mode (or without autograd) it is ``F.relu``, so traces and exports see a plain ReLU.
+    """
+    if training and torch.is_grad_enabled() and x.requires_grad:
+        return _RaisableReLU.apply(x)
+    return F.relu(x)

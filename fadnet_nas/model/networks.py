@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..spec import Spec
-from .blocks import LEAKY_SLOPE, conv, deconv, encoder_block, iconv, predict, upflow
+from .blocks import LEAKY_SLOPE, conv, deconv, disparity_relu, encoder_block, iconv, predict, upflow
 from .correlation import correlation, correlation_standard_ops
 
 NUM_SCALES = 7  # outputs at 1/1 … 1/64
@@ -145,7 +145,7 @@ class RBNetC(Decoder):
             if name.endswith("_1") and len(skips) <= 5:
                 skips.append(x)
         preds = self.decode(x, skips)
-        preds[0] = F.relu(preds[0])
+        preds[0] = disparity_relu(preds[0], self.training)
         return preds
 
 
@@ -167,7 +167,7 @@ class RBNetS(Decoder):
             x = getattr(self, name)(x)
             if name in ("conv1", "conv2") or (name.endswith("_1") and len(skips) <= 5):
                 skips.append(x)
-        return [F.relu(p) for p in self.decode(x, skips, tuple(base))]
+        return [disparity_relu(p, self.training) for p in self.decode(x, skips, tuple(base))]
 
 
 def warp_right_to_left(right: Tensor, disparity: Tensor) -> Tensor:
