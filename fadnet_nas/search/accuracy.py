@@ -25,7 +25,7 @@ from ..evaluation import constant_guess
 from ..spec import SearchSpace, Spec, padded_size
 from ..supernet.scoring import SupernetScorer
 from ..supernet.store import SupernetSettings, TrainedSupernet, find_supernet, open_trained, train_supernet
-from ..training import load_schedule
+from ..training import TRAINING_REVISION, load_schedule
 from .proxy import ProxyConfig, proxy_epe
 
 Pair = tuple[int, int]
@@ -61,7 +61,8 @@ class ProxyAccuracy:
     def settings(self) -> dict[str, Any]:
         p = self.proxy
         return {"steps": p.steps, "crop": list(p.crop), "batch_size": p.batch_size, "train_samples": p.train_samples,
-                "val_samples": p.val_samples, "data": p.data, "schedule": load_schedule(p.schedule).to_dict()}
+                "val_samples": p.val_samples, "data": p.data, "schedule": load_schedule(p.schedule).to_dict(),
+                "training_revision": TRAINING_REVISION}
 
     def covers(self, spec: Spec) -> bool:
         return True

@@ -27,7 +27,7 @@ from ..errors import CheckpointError, TrainingError
 from ..files import atomic_write_text
 from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
-from ..training import TrainConfig, load_schedule
+from ..training import TRAINING_REVISION, TrainConfig, load_schedule
 from ..training.schedule import Schedule, scaled_schedule
 from .scoring import SupernetScorer, calibration_batches
 from .slicing import Pair, Supernet
@@ -57,6 +57,8 @@ class SupernetSettings:
     calibration_batches: int = 4
     seed: int = 0
     sandwich: Sandwich = field(default_factory=Sandwich)
+    #: the training code's revision (:data:`~fadnet_nas.training.TRAINING_REVISION`); a manifest without one is 1
+    training_revision: int = TRAINING_REVISION
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(sorted({(int(e), int(d)) for e, d in self.pairs})))
@@ -65,7 +67,7 @@ class SupernetSettings:
     def training_key(self) -> dict[str, Any]:
         """Everything but the covered pairs: supernets with equal keys are interchangeable where they overlap."""
         # the schedule by content as well as by name: a built-in schedule that changes retrains its supernets
-        return {"base": self.base.content_hash, "data": self.data, "schedule": self.schedule,
+        return {"training_revision": self.training_revision, "base": self.base.content_hash, "data": self.data, "schedule": self.schedule,
                 "schedule_content": self.resolved_schedule().to_dict(), "steps": self.steps,
                 "crop": list(self.crop), "batch_size": self.batch_size, "train_samples": self.train_samples,
                 "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
@@ -96,7 +98,8 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
         base=spec_from_dict(data["base"], source=f"{source}: base"), pairs=tuple(tuple(p) for p in data["pairs"]),
         data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
         batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
-        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**data["sandwich"]))
+        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**data["sandwich"]),
+        training_revision=data.get("training_revision", 1))
 
 
 def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets

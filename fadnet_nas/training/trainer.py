@@ -55,6 +55,11 @@ from .losses import fadnet_loss
 from .schedule import Schedule, schedule_from_dict
 from .state import describe_init, load_init, rng_state, set_rng_state, weights_checksum
 
+#: Raised whenever a change to the training code changes what a run learns from the same settings, so
+#: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
+#: reused as if they were this code's.
+TRAINING_REVISION = 2
+
 
 @dataclass
 class TrainConfig:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 
 import pytest
 import torch
@@ -180,6 +182,18 @@ def test_scores_are_deterministic_and_a_finished_supernet_is_found_again(trained
     assert find_supernet(SupernetSettings(**{**settings.__dict__, "pairs": ((1, 1), (2, 1))}), root).folder == supernet.folder
     assert find_supernet(SupernetSettings(**{**settings.__dict__, "seed": 1}), root) is None
     assert find_supernet(SupernetSettings(**{**settings.__dict__, "pairs": ((3, 1),)}), root) is None
+
+
+def test_a_supernet_of_older_training_code_is_not_reused(trained, tmp_path):
+    supernet, settings, _ = trained
+    old = tmp_path / "old" / supernet.folder.name
+    shutil.copytree(supernet.folder, old)
+    manifest = json.loads((old / "supernet.json").read_text())
+    del manifest["settings"]["training_revision"]  # as written before the revision was recorded
+    (old / "supernet.json").write_text(json.dumps(manifest))
+    assert open_trained(old).settings.training_revision == 1  # still opened when named
+    assert find_supernet(settings, old.parent) is None
+    assert find_supernet(settings, supernet.folder.parent).folder == supernet.folder
 
 
 def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
