@@ -38,6 +38,7 @@ from fadnet_nas.spec import load_space
 from fadnet_nas.spec.space import resolve_space_path
 from fadnet_nas.supernet.store import SupernetSettings, datasets, train_supernet
 from fadnet_nas.supernet.training import Sandwich
+from fadnet_nas.training import TRAINING_REVISION
 
 #: Twelve pairs over the supernet of the default search (66 ms on AGX: E, D up to 6), with FADNet-T (2, 1)
 #: and FADNet-S (4, 4) among them.
@@ -150,6 +151,7 @@ def main() -> None:
     pairs = parse_ratio_pairs(args.specs)
     path = Path(args.results)
     results = json.loads(path.read_text()) if path.is_file() else {"reference": {}, "proxy": {}}
+    revision = results.get("settings", {}).get("training_revision", 1) if results["reference"] else TRAINING_REVISION
     if args.table:
         print(table(results, pairs))
         print("\n".join(summary(results, pairs)))
@@ -159,6 +161,9 @@ def main() -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps(results, indent=2) + "\n")
 
+    if revision != TRAINING_REVISION:  # its finished runs were trained by other code: resuming would mix the two
+        raise SystemExit(f"{path}: holds runs of training revision {revision}, this code is {TRAINING_REVISION}; "
+                         "give another --results")
     base = fadnet_nas.variant("fadnet++")
     space = load_space(resolve_space_path("ratio-pairs"))
     covered = tuple(supernet_pairs(space, base, resolve_device(args.target), args.budget_ms, 576, 960))
@@ -166,7 +171,8 @@ def main() -> None:
                                 sandwich=Sandwich(args.random_subnets, args.distill))
     _, val = datasets(settings)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
-    results["settings"] = {"data": args.data, "ref_steps": args.ref_steps, "supernet": settings.to_dict(), "threads": args.threads,
+    results["settings"] = {"training_revision": TRAINING_REVISION,
+                           "data": args.data, "ref_steps": args.ref_steps, "supernet": settings.to_dict(), "threads": args.threads,
                            "device": args.device, "proxy": {"steps": ProxyConfig.steps, "crop": list(ProxyConfig.crop)}}
 
     # the supernet (trained once, or found: its manifest holds what its training cost) and its scores
