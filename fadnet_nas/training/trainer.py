@@ -1,9 +1,8 @@
 """Training any spec with the four-round FADNet++ schedule; exact stop-and-resume.
 
-Determinism is by position, not by saved random state: the samples of every step and the
-random numbers of their augmentation are functions of (seed, round, epoch, step), so a run
-resumed from any checkpoint sees exactly the batches the uninterrupted run would have seen.
-(RNG states are saved as well, for anything that draws from the global generators.)
+Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly
+the batches the uninterrupted run would have seen; RNG states are saved as well
+(:mod:`.state`), for anything that draws from the global generators.
 
 A run starts from the seed's random weights or, with ``TrainConfig.init``, from the weights of a
 checkpoint of the same network; that file (path and SHA-256) is recorded in ``last.pth`` and
