@@ -5,7 +5,10 @@ For each spec it measures, on the embedded synthetic data:
   to ``--ref-steps``) at the supernet's crop, validated on the supernet's validation pairs;
 - the **supernet score**: the spec sliced out of one supernet (the search's default settings, or
   ``--supernet-steps``), BN recalibrated, validated on the same pairs;
-- the **proxy score**: the search's old estimate, a 160-step training at 64x128.
+- the **proxy score**: the search's old estimate, a 160-step training at 64x128;
+- with ``--ref-seeds 1,...``, the references again from other training seeds (initial weights and
+  batch order; the same data): how well two standalone runs of the same length agree bounds what any
+  estimate can reach against one of them.
 
 It reports Kendall's tau of each estimate against the references, the CPU-seconds of each approach,
 how often a wider subnet (E' >= E, D' >= D) scores worse than a narrower one, and whether the
@@ -21,6 +24,7 @@ import argparse
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -29,12 +33,12 @@ from tqdm import tqdm
 import fadnet_nas
 from fadnet_nas.cost import resolve_device
 from fadnet_nas.cost.calibration import parse_ratio_pairs
-from fadnet_nas.evaluation import constant_guess
+from fadnet_nas.evaluation import constant_guess, evaluate
 from fadnet_nas.files import atomic_write_text
 from fadnet_nas.search.accuracy import supernet_pairs
 from fadnet_nas.search.fidelity import kendall_tau
-from fadnet_nas.search.proxy import ProxyConfig, proxy_epe
-from fadnet_nas.spec import load_space
+from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, proxy_model
+from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
 from fadnet_nas.supernet.store import SupernetSettings, datasets, train_supernet
 from fadnet_nas.supernet.training import Sandwich
@@ -59,10 +63,13 @@ def _wider_worse(scores: dict[tuple[int, int], float], tolerance: float) -> tupl
 
 
 def table(results: dict, pairs: list[tuple[int, int]]) -> str:
-    rows = ["| E | D | reference EPE | x constant | supernet EPE | proxy EPE |", "|---|---|---|---|---|---|"]
+    seeds = sorted(results.get("reference_seeds", {}), key=int)
+    rows = ["| E | D | reference EPE | x constant | " + "".join(f"seed {k} | " for k in seeds) + "supernet EPE | proxy EPE |",
+            "|---|---|---|---|" + "---|" * len(seeds) + "---|---|"]
     constant = results.get("constant_epe")
     for e, d in pairs:
         ref = results["reference"].get(f"{e}:{d}")
+        again = [results["reference_seeds"][k].get(f"{e}:{d}") for k in seeds]
         sn = results["supernet"]["scores"].get(f"{e}:{d}") if results.get("supernet") else None
         px = results["proxy"].get(f"{e}:{d}")
         name = f" ({PUBLISHED[(e, d)]})" if (e, d) in PUBLISHED else ""
@@ -71,7 +78,8 @@ def table(results: dict, pairs: list[tuple[int, int]]) -> str:
             value = r["epe"] if isinstance(r, dict) else r
             return "-" if value is None else f"{value:.3f}"
         ratio = f"{ref['epe'] / constant:.2f}" if ref and constant else "-"
-        rows.append(f"| {e} | {d}{name} | {fmt(ref)} | {ratio} | {fmt(sn)} | {fmt(px)} |")
+        rows.append(f"| {e} | {d}{name} | {fmt(ref)} | {ratio} | " + "".join(f"{fmt(r)} | " for r in again)
+                    + f"{fmt(sn)} | {fmt(px)} |")
     return "\n".join(rows)
 
 
@@ -123,6 +131,20 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
         in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
         names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
         lines.append(f"published variants by the references: {names}: {'in' if in_order else 'NOT in'} the paper's order")
+    for seed, runs in sorted(results.get("reference_seeds", {}).items(), key=lambda kv: int(kv[0])):
+        both = [k for k in have if k in runs]
+        if len(both) >= 3:
+            tau = kendall_tau([runs[k]["epe"] for k in both], [results["reference"][k]["epe"] for k in both])
+            lines.append(f"references of training seed {seed}: Kendall tau {tau:.2f} against seed 0's on {len(both)} specs "
+                         "(two standalone runs of the same spec and length: a ceiling for any estimate)")
+            for label, scores in (("supernet", sn_scores), ("proxy", {k: v["epe"] for k, v in results["proxy"].items()})):
+                with_score = [k for k in both if k in scores]
+                if len(with_score) >= 3:
+                    mean = [(runs[k]["epe"] + results["reference"][k]["epe"]) / 2 for k in with_score]
+                    tau_seed = kendall_tau([scores[k] for k in with_score], [runs[k]["epe"] for k in with_score])
+                    tau_mean = kendall_tau([scores[k] for k in with_score], mean)
+                    lines.append(f"{label}: Kendall tau {tau_seed:.2f} against seed {seed}'s references, {tau_mean:.2f} against "
+                                 f"the mean of seeds 0 and {seed}")
     ref_s = sum(results["reference"][k]["cpu_s"] for k in have)
     lines.append(f"references: {ref_s:.0f} CPU-s for {len(have)} runs")
     return lines
@@ -136,15 +158,21 @@ def main() -> None:
                         "which 12 standalone references learn to beat the constant guess by 25 %% within an hour on 2 cores)")
     p.add_argument("--ref-steps", type=int, default=600, help="steps of each standalone reference run")
     p.add_argument("--supernet-steps", type=int, default=600, help="steps of the supernet")
+    p.add_argument("--ref-seeds", default="", metavar="S[,S...]",
+                   help="train the references again from these training seeds (same data), to measure their own agreement")
     p.add_argument("--budget-ms", type=float, default=66.0,
                    help="the supernet covers the pairs that could meet this budget on --target, as the search's (66)")
     p.add_argument("--target", default="agx", help="device profile of --budget-ms (agx)")
     p.add_argument("--random-subnets", type=int, default=Sandwich.random_subnets)
     p.add_argument("--distill", type=float, default=Sandwich.distill)
+    p.add_argument("--warmup", type=float, default=Sandwich.warmup)
+    p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--device", default="cpu", help="torch device of every training and score (cpu, cuda)")
     p.add_argument("--results", default="benchmarks/results/supernet_fidelity.json", help="JSON of finished runs (resumed)")
+    p.add_argument("--keep-supernet", action="store_true",
+                   help="keep the supernet scores already in --results (train only the standalone runs still missing)")
     p.add_argument("--table", action="store_true", help="print the table and summary of --results, run nothing")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
@@ -168,7 +196,7 @@ def main() -> None:
     space = load_space(resolve_space_path("ratio-pairs"))
     covered = tuple(supernet_pairs(space, base, resolve_device(args.target), args.budget_ms, 576, 960))
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
-                                sandwich=Sandwich(args.random_subnets, args.distill))
+                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup), input_scaling=args.input_scaling)
     _, val = datasets(settings)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION,
@@ -176,6 +204,17 @@ def main() -> None:
                            "device": args.device, "proxy": {"steps": ProxyConfig.steps, "crop": list(ProxyConfig.crop)}}
 
     # the supernet (trained once, or found: its manifest holds what its training cost) and its scores
+    if args.keep_supernet and results.get("supernet"):
+        pass
+    else:
+        _supernet_scores(results, settings, pairs, args)
+        save()
+    _standalone_runs(results, settings, pairs, base, args, save)
+    print(table(results, pairs))
+    print("\n".join(summary(results, pairs)))
+
+
+def _supernet_scores(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], args: argparse.Namespace) -> None:
     trained = train_supernet(settings, args.supernet_root, args.device, progress=True, report=True)
     train_cpu = trained.manifest.get("train_cpu_seconds_this_session")
     train_wall = trained.manifest.get("train_seconds_this_session")
@@ -185,12 +224,17 @@ def main() -> None:
     score_cpu = time.process_time() - started
     results["supernet"] = {"hash": trained.content_hash, "scores": scores, "train_cpu_s": train_cpu, "train_wall_s": train_wall,
                            "score_cpu_s": score_cpu, "cpu_s": None if train_cpu is None else train_cpu + score_cpu}
-    save()
 
-    jobs = [("proxy", e, d) for e, d in pairs] + [("reference", e, d) for e, d in pairs]
-    for kind, e, d in tqdm(jobs, desc="standalone runs", unit="run"):
+
+def _standalone_runs(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], base: Spec, args: argparse.Namespace,
+                     save: Callable[[], None]) -> None:
+    seeds = [int(s) for s in args.ref_seeds.split(",") if s.strip()]
+    jobs = ([("proxy", 0, e, d) for e, d in pairs] + [("reference", 0, e, d) for e, d in pairs]
+            + [("reference", s, e, d) for s in seeds for e, d in pairs])
+    for kind, seed, e, d in tqdm(jobs, desc="standalone runs", unit="run"):
         key = f"{e}:{d}"
-        if key in results[kind]:
+        done = results[kind] if seed == 0 else results.setdefault("reference_seeds", {}).setdefault(str(seed), {})
+        if key in done:
             continue
         spec = base.replace(name=f"e{e}d{d}", encoder_ratio=e, decoder_ratio=d)
         config = (ProxyConfig(data=args.data) if kind == "proxy" else
@@ -198,12 +242,16 @@ def main() -> None:
                               train_samples=settings.train_samples, val_samples=settings.val_samples, data=args.data))
         config = ProxyConfig(**{**config.__dict__, "device": args.device})
         started = time.process_time()
-        epe = proxy_epe(spec, config)
-        results[kind][key] = {"epe": epe, "cpu_s": time.process_time() - started, "steps": config.steps}
+        if seed == 0:
+            epe = proxy_epe(spec, config)
+        else:  # the same data (seed 0's), another initialisation and batch order
+            train, val = proxy_datasets(config)
+            model = proxy_model(spec, ProxyConfig(**{**config.__dict__, "seed": seed}), train)
+            epe = float(evaluate(model, val, args.data.split(":")[0], args.device, spec.max_disp,
+                                 max_samples=config.val_samples).all.epe)
+        done[key] = {"epe": epe, "cpu_s": time.process_time() - started, "steps": config.steps, "seed": seed}
         save()
-        tqdm.write(f"{kind} E={e} D={d}: EPE {epe:.3f}")
-    print(table(results, pairs))
-    print("\n".join(summary(results, pairs)))
+        tqdm.write(f"{kind} E={e} D={d} seed {seed}: EPE {epe:.3f}")
 
 
 if __name__ == "__main__":

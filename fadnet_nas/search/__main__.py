@@ -89,6 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
     p.add_argument("--supernet-distill", type=float, default=Sandwich.distill,
                    help="weight of in-place distillation from the largest subnet (default 0: off)")
+    p.add_argument("--supernet-warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
+                   help=f"fraction of the steps that train the largest subnet alone (default {Sandwich.warmup:g})")
+    p.add_argument("--supernet-input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
+                   help="scale each narrower input slice by (widest width / active width) ** P "
+                        f"(default {SupernetSettings.input_scaling:g})")
     p.add_argument("--supernet-max", default=None, metavar="E,D",
                    help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
     p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
@@ -236,7 +241,8 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
     quick = QUICK_SUPERNET if args.quick else {}
     settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
-                                sandwich=Sandwich(args.supernet_random, args.supernet_distill),
+                                sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup),
+                                input_scaling=args.supernet_input_scaling,
                                 **{k: v for k, v in quick.items() if k != "steps"})
     device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"

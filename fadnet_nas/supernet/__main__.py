@@ -53,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
     p.add_argument("--distill", type=float, default=Sandwich.distill,
                    help="weight of in-place distillation from the largest subnet's prediction (default 0: off)")
+    p.add_argument("--warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
+                   help="fraction of the steps, from the start, that train the largest subnet alone (default "
+                        f"{Sandwich.warmup:g})")
+    p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
+                   help="scale each narrower input slice by (widest width / active width) ** P "
+                        f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, subnet draws and initial weights")
     p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
@@ -85,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
                                 batch_size=args.batch_size, seed=args.seed,
-                                sandwich=Sandwich(args.random_subnets, args.distill))
+                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup), input_scaling=args.input_scaling)
     world_size, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
     device = str(resolve_device(args.device, profiles=False).torch_device)
     if world_size > 1:

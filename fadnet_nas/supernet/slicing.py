@@ -10,6 +10,13 @@ the same module tree at smaller widths, run with tensors sliced out of the super
   each part: ``conv3_1`` of RB-NetC reads ``[redir | correlation]``, every ``iconv`` reads
   ``[upconv | upflow | skip]`` (``../shared/design/fadnet_pp_architecture.md``, "Slicing").
 
+With ``input_scaling = p > 0`` every input part of a subnet's weight slice is multiplied by
+``(widest part width / active part width) ** p``, so a layer sums its narrower input at the scale
+of its widest one. FADNet++'s decoder has no BN, and its concatenations mix parts of different
+widths (``[redir | correlation]``, ``[upconv | upflow | skip]``): without it, every width needs its
+own scale of the same shared weights. ``p = 1`` is a mean over the input channels, as the
+correlation already is; the widest path is never scaled, so the supernet stays a plain model.
+
 The active path runs through :func:`torch.func.functional_call` on a shape-only (meta-device) copy
 of the subnet, so gradients flow into the shared weights, and :meth:`Supernet.extract` returns the
 same subnet as an ordinary ``build_model(spec)`` model holding copies of those slices: its outputs
@@ -22,7 +29,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from torch.func import functional_call
 
 from ..errors import SpecError
@@ -88,18 +95,22 @@ class Supernet(FADNet):
     (4, 4, (1, 1), (4, 4))
     """
 
-    def __init__(self, base: Spec, pairs: Iterable[Pair]) -> None:
+    def __init__(self, base: Spec, pairs: Iterable[Pair], input_scaling: float = 0.0) -> None:
         pairs = sorted({(int(e), int(d)) for e, d in pairs})
         if not pairs:
             raise SpecError("a supernet needs at least one (encoder_ratio, decoder_ratio) pair to cover")
+        if not input_scaling >= 0:
+            raise SpecError(f"a supernet's input_scaling must be >= 0, not {input_scaling}")
         self.base = base
         self.pairs: list[Pair] = pairs
+        self.input_scaling = float(input_scaling)
         widest = (max(e for e, _ in pairs), max(d for _, d in pairs))
         super().__init__(base.replace(name=f"{base.name}-supernet-e{widest[0]}d{widest[1]}", encoder_ratio=widest[0],
                                       decoder_ratio=widest[1]))
         self.inference_memory_format = torch.contiguous_format  # slices of NCHW weights, in either mode
         self._templates: dict[Pair, FADNet] = {}
         self._plans: dict[Pair, dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]] = {}
+        self._scales: dict[Pair, dict[str, Tensor]] = {}
 
     @property
     def largest(self) -> Pair:
@@ -131,20 +142,50 @@ class Supernet(FADNet):
                 if isinstance(module, StrideOneTransposedConv):
                     module.cache_weights = False  # its weight is a fresh slice every call
             wide, narrow = concatenated_inputs(self.spec), concatenated_inputs(sub)
-            plan = {}
+            full = dict(self.named_parameters())
+            plan, scales = {}, {}
             for name, tensor in (*template.named_parameters(), *template.named_buffers()):
                 parts = {}
                 if name in narrow:
                     dim, widths = narrow[name]
                     parts[dim] = _segments(wide[name][1], widths)
                 plan[name] = (tuple(tensor.shape), parts)
-            self._templates[pair], self._plans[pair] = template, plan
+                scale = self._input_scale(template, name, tensor, full.get(name), narrow, wide)
+                if scale is not None:
+                    scales[name] = scale
+            self._templates[pair], self._plans[pair], self._scales[pair] = template, plan, scales
         return self._plans[pair]
+
+    def _input_scale(self, template: FADNet, name: str, tensor: Tensor, full: Tensor | None,
+                     narrow: dict[str, tuple[int, tuple[int, ...]]], wide: dict[str, tuple[int, tuple[int, ...]]]) -> Tensor | None:
+        """The factor of weight ``name``'s slice, broadcast along its input dim (None: 1 everywhere)."""
+        if self.input_scaling == 0 or full is None or not name.endswith(".weight"):
+            return None
+        module = template.get_submodule(name.rsplit(".", 1)[0])
+        if isinstance(module, nn.ConvTranspose2d):
+            dim = 0  # (in, out, k, k)
+        elif isinstance(module, nn.Conv2d):
+            dim = 1
+        else:
+            return None  # BN: per channel, no inputs
+        if name in narrow:
+            parts = list(zip(wide[name][1], narrow[name][1]))
+        else:
+            parts = [(full.shape[dim], tensor.shape[dim])]
+        factors = torch.cat([torch.full((sub,), (whole / sub) ** self.input_scaling) for whole, sub in parts if sub])
+        if bool((factors == 1).all()):
+            return None
+        shape = [1] * tensor.dim()
+        shape[dim] = -1
+        return factors.view(shape)
 
     def sliced_state(self, encoder_ratio: int, decoder_ratio: int) -> dict[str, Tensor]:
         """Subnet (E, D)'s parameters and buffers as slices of this supernet's (autograd-connected)."""
         plan = self._plan((encoder_ratio, decoder_ratio))
+        scales = self._scales[(encoder_ratio, decoder_ratio)]
         state = {name: slice_tensor(p, *plan[name]) for name, p in self.named_parameters()}
+        for name, scale in scales.items():
+            state[name] = state[name] * scale.to(state[name].device, state[name].dtype)
         # buffers are copies: a subnet's train-mode forward must not move the BN statistics of the
         # largest (the supernet's own, which its validation uses); each subnet recalibrates its own
         state.update({name: slice_tensor(b, *plan[name]).clone() for name, b in self.named_buffers()})

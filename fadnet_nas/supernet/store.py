@@ -57,6 +57,8 @@ class SupernetSettings:
     calibration_batches: int = 4
     seed: int = 0
     sandwich: Sandwich = field(default_factory=Sandwich)
+    #: exponent of the width-scaled slices (:class:`~fadnet_nas.supernet.slicing.Supernet`; 0: plain slices)
+    input_scaling: float = 0.0
     #: the training code's revision (:data:`~fadnet_nas.training.TRAINING_REVISION`); a manifest without one is 1
     training_revision: int = TRAINING_REVISION
 
@@ -71,7 +73,7 @@ class SupernetSettings:
                 "schedule_content": self.resolved_schedule().to_dict(), "steps": self.steps,
                 "crop": list(self.crop), "batch_size": self.batch_size, "train_samples": self.train_samples,
                 "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
-                "sandwich": self.sandwich.to_dict()}
+                "sandwich": self.sandwich.to_dict(), "input_scaling": self.input_scaling}
 
     @property
     def content_hash(self) -> str:
@@ -99,7 +101,7 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
         data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
         batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
         calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**data["sandwich"]),
-        training_revision=data.get("training_revision", 1))
+        training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0))
 
 
 def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
@@ -121,7 +123,7 @@ class TrainedSupernet:
 
     def load(self, device: str = "cpu") -> Supernet:
         state = read_checkpoint(self.folder / "final.pth")
-        net = Supernet(self.settings.base, self.settings.pairs)
+        net = Supernet(self.settings.base, self.settings.pairs, self.settings.input_scaling)
         try:
             net.load_state_dict(state["state_dict"], strict=True)
         except (KeyError, RuntimeError) as exc:
@@ -197,7 +199,8 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
                          workers=workers, val_samples=settings.val_samples, progress=progress, report=report,
                          data_name=settings.data.split(":")[0], rank=rank, world_size=world_size,
                          curve_points=CURVE_POINTS)
-    trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
+    trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich,
+                              settings.input_scaling)
     if (folder / "last.pth").is_file():
         try:
             trainer.resume()

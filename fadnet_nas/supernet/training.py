@@ -5,6 +5,8 @@ others drawn from the covered pairs each run forward and backward on the same ba
 gradients accumulate, then one optimizer step (Universally Slimmable Networks' sandwich rule;
 BigNAS). With ``distill > 0`` every subnet but the largest also fits the largest's detached
 full-resolution prediction (in-place distillation), with that weight beside the ground-truth loss.
+With ``warmup > 0`` the first fraction of all steps trains the largest alone (Once-for-All's
+progressive shrinking: the full network first, then its slices).
 
 Everything else is the :class:`~fadnet_nas.training.Trainer`: data, schedule, checkpoints, exact
 resume, DDP, the NaN guard, progress and metrics. The subnets of a step are a function of (seed,
@@ -38,6 +40,12 @@ class Sandwich:
     random_subnets: int = 1
     #: weight of the in-place distillation term (0: ground truth only)
     distill: float = 0.0
+    #: fraction of all steps, from the start, in which the largest subnet trains alone
+    warmup: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.random_subnets < 0 or self.distill < 0 or not 0 <= self.warmup < 1:
+            raise TrainingError(f"a sandwich needs random_subnets >= 0, distill >= 0 and 0 <= warmup < 1 (got {self})")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -50,28 +58,36 @@ class SupernetTrainer(Trainer):
     """
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None, base: Spec,
-                 pairs: list[Pair], sandwich: Sandwich) -> None:
+                 pairs: list[Pair], sandwich: Sandwich, input_scaling: float = 0.0) -> None:
         self.base, self.pairs, self.sandwich = base, sorted({tuple(p) for p in pairs}), sandwich
+        self.input_scaling = float(input_scaling)
         super().__init__(config, train_data, val_data)
         if self.module.spec.content_hash != config.spec.content_hash:
             raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.module.spec.name}, not the "
                                 f"configured spec {config.spec.name}")
 
     def _build_model(self) -> Supernet:
-        return Supernet(self.base, self.pairs)
+        return Supernet(self.base, self.pairs, self.input_scaling)
 
     def _extra_state(self) -> dict[str, Any]:
         return {"supernet": {"base": self.base.to_dict(), "pairs": [list(p) for p in self.pairs],
-                             "sandwich": self.sandwich.to_dict()}}
+                             "sandwich": self.sandwich.to_dict(), "input_scaling": self.input_scaling}}
 
     def _check_extra_state(self, state: dict[str, Any]) -> None:
         if state.get("supernet") != self._extra_state()["supernet"]:
             raise TrainingError(f"{self.checkpoint_path}: is not a checkpoint of this supernet (another base, "
-                                "covered pairs or sandwich setting); train it in another folder")
+                                "covered pairs, sandwich or input scaling); train it in another folder")
 
-    def subnets_at(self, round_index: int, epoch: int, step: int) -> list[Pair]:
-        """The subnets of one step: largest, smallest, then the random ones (no repeats)."""
+    @property
+    def total_steps(self) -> int:
+        steps_per_epoch = max(1, len(self.train_data) // (self.config.batch_size * self.config.world_size))
+        return sum(epochs * steps for epochs, steps in (r.length(steps_per_epoch) for r in self.config.schedule.rounds))
+
+    def subnets_at(self, round_index: int, epoch: int, step: int, global_step: int | None = None) -> list[Pair]:
+        """The subnets of one step: largest, smallest, then the random ones (no repeats); in the warm-up the largest alone."""
         largest, smallest = self.module.largest, self.module.smallest
+        if self.sandwich.warmup and global_step is not None and global_step < round(self.sandwich.warmup * self.total_steps):
+            return [largest]
         chosen = [largest] + ([smallest] if smallest != largest else [])
         others = [p for p in self.pairs if p not in chosen]
         count = min(self.sandwich.random_subnets, len(others))
@@ -87,7 +103,7 @@ class SupernetTrainer(Trainer):
         valid = batch["valid"].to(self.device, non_blocking=True)
         max_disp = self.config.spec.max_disp
         p = self.position
-        subnets = self.subnets_at(p.round, p.epoch, p.step)
+        subnets = self.subnets_at(p.round, p.epoch, p.step, p.global_step)
         self.optimizer.zero_grad(set_to_none=True)
         total, largest_epe, teacher = 0.0, float("nan"), None
         for i, pair in enumerate(subnets):

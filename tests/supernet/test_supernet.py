@@ -111,6 +111,37 @@ def test_slices_follow_the_documented_offsets_of_concatenated_inputs():
     assert torch.allclose(active[1][0], reference[1][0], atol=1e-5)
 
 
+def test_input_scaling_scales_each_input_part_by_its_own_width_and_extract_still_reproduces_the_path():
+    torch.manual_seed(4)
+    plain, scaled = Supernet(BASE, [(1, 1), (3, 3)]), Supernet(BASE, [(1, 1), (3, 3)], input_scaling=1.0)
+    scaled.load_state_dict(plain.state_dict())
+    e, d = 2, 1
+    a, b = plain.sliced_state(e, d), scaled.sliced_state(e, d)
+    be, bd, be_max, bd_max = 2 * e, 2 * d, 6, 6
+    # the decoder's predict layer reads bD channels: scaled by bD_max / bD
+    assert torch.allclose(b["cunet.pred_flow0.weight"], a["cunet.pred_flow0.weight"] * bd_max / bd)
+    # iconv5 reads [upconv5: 16 bD | upflow: 1 | conv5b: 16 bE] (dim 0): each part by its own width
+    w_plain, w = a["cunet.iconv5.weight"], b["cunet.iconv5.weight"]
+    up, skip = 16 * bd, 16 * be
+    assert torch.allclose(w[:up], w_plain[:up] * bd_max / bd)
+    assert torch.equal(w[up], w_plain[up])
+    assert torch.allclose(w[up + 1 : up + 1 + skip], w_plain[up + 1 : up + 1 + skip] * be_max / be)
+    # conv3_1 reads [redir: bE | correlation]: only the redir part is scaled
+    name = next(k for k in b if k.startswith("cunet.conv3_1.") and k.endswith("conv.weight") and b[k].shape[1] == be + 66)
+    assert torch.allclose(b[name][:, :be], a[name][:, :be] * be_max / be)
+    assert torch.equal(b[name][:, be:], a[name][:, be:])
+    # BN and biases are never scaled; the widest path is the plain model
+    assert all(torch.equal(a[k], b[k]) for k in a if not k.endswith(".weight") or "bn" in k)
+    left, right = _views()
+    with torch.no_grad():
+        assert torch.equal(plain(left, right, ratios=(3, 3))[1][0], scaled(left, right, ratios=(3, 3))[1][0])
+    scaled.train()
+    active, standalone = scaled(left, right, ratios=(e, d)), scaled.extract(e, d)(left, right)
+    assert all(torch.equal(x, y) for ours, theirs in zip(active, standalone) for x, y in zip(ours, theirs))
+    with pytest.raises(fadnet_nas.SpecError, match="input_scaling"):
+        Supernet(BASE, [(1, 1)], input_scaling=-1)
+
+
 def test_slice_tensor_refuses_shapes_it_cannot_cut():
     with pytest.raises(ValueError, match="cannot slice"):
         slice_tensor(torch.zeros(4, 4), (5, 4))
@@ -130,6 +161,16 @@ def _trainer(settings: SupernetSettings, out) -> SupernetTrainer:
     config = TrainConfig(spec=widest, schedule=scaled_schedule(load_schedule("synthetic"), settings.steps), out_dir=out,
                          batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2)
     return SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
+
+
+def test_the_warmup_trains_the_largest_alone_for_its_fraction_of_the_steps(tmp_path):
+    trainer = _trainer(_tiny(tmp_path, steps=10, sandwich=Sandwich(random_subnets=1, warmup=0.3)), tmp_path / "w")
+    assert trainer.total_steps == 9  # the four rounds' proportions, rounded
+    alone = [step for step in range(9) if trainer.subnets_at(0, 0, step, global_step=step) == [(2, 2)]]
+    assert alone == [0, 1, 2]
+    assert len(trainer.subnets_at(0, 0, 3, global_step=3)) == 3
+    with pytest.raises(fadnet_nas.FadnetError, match="warmup"):
+        Sandwich(warmup=1.0)
 
 
 def test_a_resumed_supernet_training_equals_an_uninterrupted_one(tmp_path):
