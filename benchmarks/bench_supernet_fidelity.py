@@ -41,7 +41,7 @@ from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, prox
 from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
 from fadnet_nas.supernet.store import SupernetSettings, datasets, train_supernet
-from fadnet_nas.supernet.training import Sandwich
+from fadnet_nas.supernet.training import UPPERS, Sandwich
 from fadnet_nas.training import TRAINING_REVISION
 
 #: Twelve pairs over the supernet of the default search (66 ms on AGX: E, D up to 6), with FADNet-T (2, 1)
@@ -166,6 +166,9 @@ def main() -> None:
     p.add_argument("--random-subnets", type=int, default=Sandwich.random_subnets)
     p.add_argument("--distill", type=float, default=Sandwich.distill)
     p.add_argument("--warmup", type=float, default=Sandwich.warmup)
+    p.add_argument("--upper", choices=UPPERS, default=Sandwich.upper)
+    p.add_argument("--cover-specs", action="store_true",
+                   help="the supernet also covers the scored specs outside the budget's pairs (FADNet-S at 66 ms)")
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
@@ -195,8 +198,11 @@ def main() -> None:
     base = fadnet_nas.variant("fadnet++")
     space = load_space(resolve_space_path("ratio-pairs"))
     covered = tuple(supernet_pairs(space, base, resolve_device(args.target), args.budget_ms, 576, 960))
+    if args.cover_specs:
+        covered = tuple(sorted(set(covered) | set(pairs)))
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
-                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup), input_scaling=args.input_scaling)
+                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
+                                input_scaling=args.input_scaling)
     _, val = datasets(settings)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION,

@@ -26,7 +26,7 @@ from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
 from ..supernet.store import SupernetSettings
-from ..supernet.training import Sandwich
+from ..supernet.training import UPPERS, Sandwich
 from .accuracy import ProxyAccuracy, SupernetAccuracy, pairs_up_to, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
 from .export import export_report, export_study
 from .objective import SearchObjective
@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="weight of in-place distillation from the largest subnet (default 0: off)")
     p.add_argument("--supernet-warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
                    help=f"fraction of the steps that train the largest subnet alone (default {Sandwich.warmup:g})")
+    p.add_argument("--supernet-upper", choices=UPPERS, default=Sandwich.upper,
+                   help=f"the largest subnet of each step: full width or a maximal covered pair (default {Sandwich.upper})")
     p.add_argument("--supernet-input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g})")
@@ -241,7 +243,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
     quick = QUICK_SUPERNET if args.quick else {}
     settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
-                                sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup),
+                                sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup, args.supernet_upper),
                                 input_scaling=args.supernet_input_scaling,
                                 **{k: v for k, v in quick.items() if k != "steps"})
     device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)

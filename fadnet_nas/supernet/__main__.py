@@ -28,7 +28,7 @@ from ..search.accuracy import SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
 from .store import DEFAULT_ROOT, SupernetSettings, train_supernet
-from .training import Sandwich
+from .training import UPPERS, Sandwich
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
                    help="fraction of the steps, from the start, that train the largest subnet alone (default "
                         f"{Sandwich.warmup:g})")
+    p.add_argument("--upper", choices=UPPERS, default=Sandwich.upper,
+                   help="the largest subnet of each step: the supernet's full width, or a maximal covered pair "
+                        f"(default {Sandwich.upper})")
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
@@ -91,7 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
                                 batch_size=args.batch_size, seed=args.seed,
-                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup), input_scaling=args.input_scaling)
+                                sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
+                                input_scaling=args.input_scaling)
     world_size, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
     device = str(resolve_device(args.device, profiles=False).torch_device)
     if world_size > 1:

@@ -120,6 +120,16 @@ class Supernet(FADNet):
     def smallest(self) -> Pair:
         return min(e for e, _ in self.pairs), min(d for _, d in self.pairs)
 
+    @property
+    def maximal(self) -> list[Pair]:
+        """The covered pairs that no other covered pair contains (none has E' >= E and D' >= D).
+
+        >>> import fadnet_nas
+        >>> Supernet(fadnet_nas.variant("fadnet-s"), [(1, 1), (2, 1), (1, 3), (2, 2)]).maximal
+        [(1, 3), (2, 2)]
+        """
+        return [p for p in self.pairs if not any(q != p and q[0] >= p[0] and q[1] >= p[1] for q in self.pairs)]
+
     def covers(self, encoder_ratio: int, decoder_ratio: int) -> bool:
         """Whether (E, D) is a slice of this supernet (within its widths and on the same base)."""
         return 1 <= encoder_ratio <= self.largest[0] and 1 <= decoder_ratio <= self.largest[1]

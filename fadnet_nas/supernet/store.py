@@ -200,7 +200,7 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
                          data_name=settings.data.split(":")[0], rank=rank, world_size=world_size,
                          curve_points=CURVE_POINTS)
     trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich,
-                              settings.input_scaling)
+                              settings.input_scaling, settings.calibration_batches)
     if (folder / "last.pth").is_file():
         try:
             trainer.resume()

@@ -5,6 +5,12 @@ others drawn from the covered pairs each run forward and backward on the same ba
 gradients accumulate, then one optimizer step (Universally Slimmable Networks' sandwich rule;
 BigNAS). With ``distill > 0`` every subnet but the largest also fits the largest's detached
 full-resolution prediction (in-place distillation), with that weight beside the ground-truth loss.
+The largest is the supernet's full width (``upper="widest"``), or with ``upper="maximal"``
+one of the covered pairs no other covered pair contains, drawn at each step: when the covered
+pairs are a latency budget's staircase (E6/D1 … E1/D6), the full width E6/D6 is no candidate,
+and training it costs more than any candidate does. The supernet's own validation (each
+epoch, the learning curve) is then of the maximal pair with the largest E x D, sliced and BN
+recalibrated as a score is.
 With ``warmup > 0`` the first fraction of all steps trains the largest alone (Once-for-All's
 progressive shrinking: the full network first, then its slices).
 
@@ -29,7 +35,10 @@ from ..spec import Spec
 from ..training import TrainConfig, Trainer
 from ..training.batches import mix_seed
 from ..training.losses import fadnet_loss
+from .scoring import calibration_batches, recalibrate_bn
 from .slicing import Pair, Supernet
+
+UPPERS = ("widest", "maximal")
 
 
 @dataclass(frozen=True)
@@ -42,10 +51,14 @@ class Sandwich:
     distill: float = 0.0
     #: fraction of all steps, from the start, in which the largest subnet trains alone
     warmup: float = 0.0
+    #: the largest of a step: "widest" (the supernet's full width) or "maximal" (a covered pair none contains)
+    upper: str = "widest"
 
     def __post_init__(self) -> None:
         if self.random_subnets < 0 or self.distill < 0 or not 0 <= self.warmup < 1:
             raise TrainingError(f"a sandwich needs random_subnets >= 0, distill >= 0 and 0 <= warmup < 1 (got {self})")
+        if self.upper not in UPPERS:
+            raise TrainingError(f"a sandwich's upper must be one of {', '.join(UPPERS)}, not {self.upper!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -58,9 +71,12 @@ class SupernetTrainer(Trainer):
     """
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None, base: Spec,
-                 pairs: list[Pair], sandwich: Sandwich, input_scaling: float = 0.0) -> None:
+                 pairs: list[Pair], sandwich: Sandwich, input_scaling: float = 0.0, calibration: int = 4) -> None:
         self.base, self.pairs, self.sandwich = base, sorted({tuple(p) for p in pairs}), sandwich
         self.input_scaling = float(input_scaling)
+        #: training batches that recalibrate BN before the validation of a subnet (upper="maximal")
+        self.calibration_count = calibration
+        self._calibration: list | None = None
         super().__init__(config, train_data, val_data)
         if self.module.spec.content_hash != config.spec.content_hash:
             raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.module.spec.name}, not the "
@@ -83,18 +99,38 @@ class SupernetTrainer(Trainer):
         steps_per_epoch = max(1, len(self.train_data) // (self.config.batch_size * self.config.world_size))
         return sum(epochs * steps for epochs, steps in (r.length(steps_per_epoch) for r in self.config.schedule.rounds))
 
+    @property
+    def validation_pair(self) -> Pair:
+        """The subnet the supernet's own validation scores: the full width, or the maximal pair of largest E x D."""
+        if self.sandwich.upper == "widest" or self.module.largest in self.pairs:
+            return self.module.largest
+        return max(self.module.maximal, key=lambda p: (p[0] * p[1], p))
+
     def subnets_at(self, round_index: int, epoch: int, step: int, global_step: int | None = None) -> list[Pair]:
         """The subnets of one step: largest, smallest, then the random ones (no repeats); in the warm-up the largest alone."""
         largest, smallest = self.module.largest, self.module.smallest
+        rng = np.random.default_rng(mix_seed(self.config.seed, round_index, epoch, step, 0x5A4D))
+        if self.sandwich.upper == "maximal":
+            maximal = self.module.maximal
+            largest = maximal[int(rng.integers(len(maximal)))]
         if self.sandwich.warmup and global_step is not None and global_step < round(self.sandwich.warmup * self.total_steps):
             return [largest]
         chosen = [largest] + ([smallest] if smallest != largest else [])
         others = [p for p in self.pairs if p not in chosen]
         count = min(self.sandwich.random_subnets, len(others))
         if count:
-            rng = np.random.default_rng(mix_seed(self.config.seed, round_index, epoch, step, 0x5A4D))
             chosen += [others[i] for i in sorted(rng.choice(len(others), size=count, replace=False))]
         return chosen
+
+    def validation_model(self) -> torch.nn.Module:
+        pair = self.validation_pair
+        if pair == self.module.largest:
+            return super().validation_model()
+        model = self.evaluated.extract(*pair)
+        if self._calibration is None:
+            cfg = self.config
+            self._calibration = calibration_batches(self.train_data, cfg.crop_size, self.calibration_count, cfg.batch_size, cfg.seed)
+        return recalibrate_bn(model, self._calibration, self.device).eval()
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
         left = batch["left"].to(self.device, non_blocking=True)

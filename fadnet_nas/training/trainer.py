@@ -366,7 +366,7 @@ class Trainer:
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:
-            val_epe = evaluate(self.evaluated, self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
+            val_epe = evaluate(self.validation_model(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
         self.curve.append({
             "global_step": self.position.global_step, "round": self.position.round + 1,
             "train_epe": float(np.mean(self._curve_epes)) if self._curve_epes else float("nan"),
@@ -374,10 +374,14 @@ class Trainer:
         })
         self._curve_epes = []
 
+    def validation_model(self) -> torch.nn.Module:
+        """The model each epoch's validation and the learning curve score (the evaluated weights)."""
+        return self.evaluated
+
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        result = evaluate(self.evaluated, self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
+        result = evaluate(self.validation_model(), self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
                           max_samples=self.config.val_samples)
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0

@@ -173,6 +173,24 @@ def test_the_warmup_trains_the_largest_alone_for_its_fraction_of_the_steps(tmp_p
         Sandwich(warmup=1.0)
 
 
+def test_upper_maximal_trains_covered_pairs_only_and_validates_a_recalibrated_maximal_subnet(tmp_path):
+    settings = SupernetSettings(BASE, ((1, 1), (2, 1), (1, 2)), steps=4, crop=(64, 128), train_samples=8, val_samples=2,
+                                calibration_batches=1, batch_size=2, sandwich=Sandwich(random_subnets=0, upper="maximal"))
+    trainer = _trainer(settings, tmp_path / "m")
+    trainer.calibration_count = 1
+    assert trainer.module.largest == (2, 2) and trainer.module.maximal == [(1, 2), (2, 1)]
+    draws = [trainer.subnets_at(0, 0, step) for step in range(20)]
+    assert {d[0] for d in draws} == {(1, 2), (2, 1)} and all(d[1] == (1, 1) for d in draws)
+    assert all(pair in settings.pairs for d in draws for pair in d)  # never the uncovered full width
+    assert trainer.validation_pair == (2, 1)
+    trainer.run()
+    model = trainer.validation_model()
+    assert model.spec.encoder_ratio == 2 and model.spec.decoder_ratio == 1 and not model.training
+    assert math.isfinite(trainer.validate().all.epe)
+    with pytest.raises(fadnet_nas.FadnetError, match="upper"):
+        Sandwich(upper="largest")
+
+
 def test_a_resumed_supernet_training_equals_an_uninterrupted_one(tmp_path):
     settings = _tiny(tmp_path, steps=4, sandwich=Sandwich(random_subnets=1, distill=0.5))
     whole = _trainer(settings, tmp_path / "whole")
