@@ -4,7 +4,9 @@ For each spec it measures, on the embedded synthetic data:
 - the **reference**: a standalone run of the spec from scratch (the synthetic four-round schedule scaled
   to ``--ref-steps``) at the supernet's crop, validated on the supernet's validation pairs;
 - the **supernet score**: the spec sliced out of one supernet (the search's default settings, or
-  ``--supernet-steps``), BN recalibrated, validated on the same pairs;
+  ``--supernet-steps``), BN recalibrated, validated on the same pairs. The supernet covers the pairs
+  the default search's would (those that could meet 66 ms on AGX) and the scored specs outside them
+  (FADNet-S), so that every score is of a path the sandwich trains;
 - the **proxy score**: the search's old estimate, a 160-step training at 64x128;
 - with ``--ref-seeds 1,...``, the references again from other training seeds (initial weights and
   batch order; the same data): how well two standalone runs of the same length agree bounds what any
@@ -137,6 +139,15 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
             tau = kendall_tau([runs[k]["epe"] for k in both], [results["reference"][k]["epe"] for k in both])
             lines.append(f"references of training seed {seed}: Kendall tau {tau:.2f} against seed 0's on {len(both)} specs "
                          "(two standalone runs of the same spec and length: a ceiling for any estimate)")
+            by_seed = {tuple(map(int, k.split(":"))): runs[k]["epe"] for k in both}
+            worse, total = _wider_worse(by_seed, 0.0)
+            published = [(p, by_seed[p]) for p in PUBLISHED if p in by_seed]
+            order = ""
+            if len(published) >= 2:
+                in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+                order = "; " + ", ".join(f"{PUBLISHED[p]} {v:.3f}" for p, v in published) + (" in" if in_order else " NOT in")
+                order += " the paper's order"
+            lines.append(f"references of training seed {seed}: a wider spec scores worse in {worse} of {total} comparable pairs{order}")
             for label, scores in (("supernet", sn_scores), ("proxy", {k: v["epe"] for k, v in results["proxy"].items()})):
                 with_score = [k for k in both if k in scores]
                 if len(with_score) >= 3:
@@ -167,8 +178,8 @@ def main() -> None:
     p.add_argument("--distill", type=float, default=Sandwich.distill)
     p.add_argument("--warmup", type=float, default=Sandwich.warmup)
     p.add_argument("--upper", choices=UPPERS, default=Sandwich.upper)
-    p.add_argument("--cover-specs", action="store_true",
-                   help="the supernet also covers the scored specs outside the budget's pairs (FADNet-S at 66 ms)")
+    p.add_argument("--budget-pairs-only", action="store_true",
+                   help="cover only the budget's pairs, not also the scored specs outside them (FADNet-S at 66 ms)")
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
@@ -198,7 +209,7 @@ def main() -> None:
     base = fadnet_nas.variant("fadnet++")
     space = load_space(resolve_space_path("ratio-pairs"))
     covered = tuple(supernet_pairs(space, base, resolve_device(args.target), args.budget_ms, 576, 960))
-    if args.cover_specs:
+    if not args.budget_pairs_only:  # every scored spec is a trained path, not only a slice of wider ones
         covered = tuple(sorted(set(covered) | set(pairs)))
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),

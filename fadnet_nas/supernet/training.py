@@ -5,8 +5,8 @@ others drawn from the covered pairs each run forward and backward on the same ba
 gradients accumulate, then one optimizer step (Universally Slimmable Networks' sandwich rule;
 BigNAS). With ``distill > 0`` every subnet but the largest also fits the largest's detached
 full-resolution prediction (in-place distillation), with that weight beside the ground-truth loss.
-The largest is the supernet's full width (``upper="widest"``), or with ``upper="maximal"``
-one of the covered pairs no other covered pair contains, drawn at each step: when the covered
+The largest is, by default (``upper="maximal"``), one of the covered pairs no other covered pair
+contains, drawn at each step, or the supernet's full width (``upper="widest"``): when the covered
 pairs are a latency budget's staircase (E6/D1 … E1/D6), the full width E6/D6 is no candidate,
 and training it costs more than any candidate does. The supernet's own validation (each
 epoch, the learning curve) is then of the maximal pair with the largest E x D, sliced and BN
@@ -51,8 +51,9 @@ class Sandwich:
     distill: float = 0.0
     #: fraction of all steps, from the start, in which the largest subnet trains alone
     warmup: float = 0.0
-    #: the largest of a step: "widest" (the supernet's full width) or "maximal" (a covered pair none contains)
-    upper: str = "widest"
+    #: the largest of a step: "widest" (the supernet's full width) or "maximal" (a covered pair none contains;
+    #: the full width where it is covered)
+    upper: str = "maximal"
 
     def __post_init__(self) -> None:
         if self.random_subnets < 0 or self.distill < 0 or not 0 <= self.warmup < 1:
