@@ -48,7 +48,10 @@ class FADNet(nn.Module):
 
         PyTorch's default (Kaiming-uniform with a=sqrt(5)) starts the deep decoder with much
         smaller activations, and training from scratch is markedly slower with it.
+        A model built on the meta device (shapes only: a supernet's templates) has nothing to initialise.
         """
+        if any(p.is_meta for p in self.parameters()):
+            return
         for module in self.modules():
             if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
                 nn.init.kaiming_normal_(module.weight)

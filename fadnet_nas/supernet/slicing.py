@@ -16,6 +16,8 @@ of its widest one. FADNet++'s decoder has no BN, and its concatenations mix part
 widths (``[redir | correlation]``, ``[upconv | upflow | skip]``): without it, every width needs its
 own scale of the same shared weights. ``p = 1`` is a mean over the input channels, as the
 correlation already is; the widest path is never scaled, so the supernet stays a plain model.
+Measured on the fidelity benchmark, both ``p = 1`` and ``p = 0.5`` trained worse than plain slices
+(README, "Supernet fidelity"): the default is 0.
 
 The active path runs through :func:`torch.func.functional_call` on a shape-only (meta-device) copy
 of the subnet, so gradients flow into the shared weights, and :meth:`Supernet.extract` returns the
@@ -41,8 +43,17 @@ from ..spec import Spec
 Pair = tuple[int, int]
 
 
+_CONCATENATED: dict[str, dict[str, tuple[int, tuple[int, ...]]]] = {}
+
+
 def concatenated_inputs(spec: Spec) -> dict[str, tuple[int, tuple[int, ...]]]:
     """``{parameter name: (input dim, widths of the concatenated parts)}`` of the layers that read a concat."""
+    if spec.content_hash not in _CONCATENATED:  # builds a model (shapes only): once per network
+        _CONCATENATED[spec.content_hash] = _concatenated_inputs(spec)
+    return dict(_CONCATENATED[spec.content_hash])
+
+
+def _concatenated_inputs(spec: Spec) -> dict[str, tuple[int, tuple[int, ...]]]:
     parts: dict[str, tuple[int, tuple[int, ...]]] = {}
     with torch.device("meta"):
         model = build_model(spec)

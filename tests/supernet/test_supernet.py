@@ -253,6 +253,14 @@ def test_a_supernet_of_older_training_code_is_not_reused(trained, tmp_path):
     assert open_trained(old).settings.training_revision == 1  # still opened when named
     assert find_supernet(settings, old.parent) is None
     assert find_supernet(settings, supernet.folder.parent).folder == supernet.folder
+    before_upper = tmp_path / "before-upper" / supernet.folder.name
+    shutil.copytree(supernet.folder, before_upper)
+    manifest = json.loads((before_upper / "supernet.json").read_text())
+    for key in ("upper", "warmup"):
+        del manifest["settings"]["sandwich"][key]  # as written before the sandwich had them
+    (before_upper / "supernet.json").write_text(json.dumps(manifest))
+    assert open_trained(before_upper).settings.sandwich == Sandwich(settings.sandwich.random_subnets, upper="widest")
+    assert find_supernet(settings, before_upper.parent) is None
 
 
 def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
