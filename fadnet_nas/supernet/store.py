@@ -96,11 +96,12 @@ class SupernetSettings:
 
 
 def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
+    sandwich = {"upper": "widest", **data["sandwich"]}  # written before the sandwich had an upper: full width
     return SupernetSettings(
         base=spec_from_dict(data["base"], source=f"{source}: base"), pairs=tuple(tuple(p) for p in data["pairs"]),
         data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
         batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
-        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**{"upper": "widest", **data["sandwich"]}),  # before upper: full width
+        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**sandwich),
         training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0))
 
 
