@@ -221,9 +221,7 @@ def main() -> None:
                            "device": args.device, "proxy": {"steps": ProxyConfig.steps, "crop": list(ProxyConfig.crop)}}
 
     # the supernet (trained once, or found: its manifest holds what its training cost) and its scores
-    if args.keep_supernet and results.get("supernet"):
-        pass
-    else:
+    if not (args.keep_supernet and results.get("supernet")):
         _supernet_scores(results, settings, pairs, args)
         save()
     _standalone_runs(results, settings, pairs, base, args, save)

@@ -96,11 +96,6 @@ class SupernetTrainer(Trainer):
                                 "covered pairs, sandwich or input scaling); train it in another folder")
 
     @property
-    def total_steps(self) -> int:
-        steps_per_epoch = max(1, len(self.train_data) // (self.config.batch_size * self.config.world_size))
-        return sum(epochs * steps for epochs, steps in (r.length(steps_per_epoch) for r in self.config.schedule.rounds))
-
-    @property
     def validation_pair(self) -> Pair:
         """The subnet the supernet's own validation scores: the full width, or the maximal pair of largest E x D."""
         if self.sandwich.upper == "widest" or self.module.largest in self.pairs:

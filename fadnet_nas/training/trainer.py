@@ -346,15 +346,24 @@ class Trainer:
                                             self.config.val_samples)
         return self._constant
 
-    def curve_interval(self, steps_per_epoch: int) -> int:
+    @property
+    def steps_per_epoch(self) -> int:
+        """Steps of an epoch-based round's epoch (the data set over the global batch)."""
+        return max(1, len(self.train_data) // (self.config.batch_size * self.config.world_size))
+
+    @property
+    def total_steps(self) -> int:
+        """Steps of the whole schedule."""
+        return sum(math.prod(r.length(self.steps_per_epoch)) for r in self.config.schedule.rounds)
+
+    def curve_interval(self) -> int:
         """Steps between learning-curve points (0: no curve)."""
         cfg = self.config
         if cfg.curve_every is not None:
             return max(0, cfg.curve_every)
         if not self.writes or self.val_data is None:
             return 0
-        total = sum(math.prod(r.length(steps_per_epoch)) for r in cfg.schedule.rounds)
-        return max(1, total // max(1, cfg.curve_points))
+        return max(1, self.total_steps // max(1, cfg.curve_points))
 
     def _curve_point(self) -> None:
         """Validation EPE on the first ``curve_samples`` validation pairs (held in memory; never more than
@@ -400,7 +409,7 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
             remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "curve.csv", "learning_curve.png",
                                           "summary.json", "schedule.yaml"))
-        steps_per_epoch = max(1, len(self.train_data) // (cfg.batch_size * cfg.world_size))
+        steps_per_epoch = self.steps_per_epoch
         rounds = cfg.schedule.rounds
         try:
             while self.position.round < len(rounds):
@@ -419,7 +428,7 @@ class Trainer:
         losses: list[float] = []
         epes: list[float] = []
         val: EvaluationResult | None = None
-        every = self.curve_interval(steps_per_epoch)
+        every = self.curve_interval()
         for _ in range(p.epoch, epochs):
             self.module.train()
             bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
