@@ -25,7 +25,7 @@ from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
-from ..supernet.store import SupernetSettings
+from ..supernet.store import AMP_CHOICES, SupernetSettings
 from ..supernet.training import UPPERS, Sandwich
 from .accuracy import ProxyAccuracy, SupernetAccuracy, pairs_up_to, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
 from .export import export_report, export_study
@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--supernet-input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g})")
+    p.add_argument("--supernet-amp", choices=tuple(AMP_CHOICES), default="auto",
+                   help="mixed precision of a supernet trained for the search: auto (fp16 on CUDA, fp32 on the CPU), "
+                        "on (also bf16 on the CPU), off")
     p.add_argument("--supernet-max", default=None, metavar="E,D",
                    help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
     p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
@@ -244,7 +247,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
     quick = QUICK_SUPERNET if args.quick else {}
     settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
                                 sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup, args.supernet_upper),
-                                input_scaling=args.supernet_input_scaling,
+                                input_scaling=args.supernet_input_scaling, amp=AMP_CHOICES[args.supernet_amp],
                                 **{k: v for k, v in quick.items() if k != "steps"})
     device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"

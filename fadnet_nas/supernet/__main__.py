@@ -27,7 +27,7 @@ from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from ..search.accuracy import SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
-from .store import DEFAULT_ROOT, SupernetSettings, train_supernet
+from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
 from .training import UPPERS, Sandwich
 
 
@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
+    p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
+                   help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, subnet draws and initial weights")
     p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
@@ -95,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
                                 batch_size=args.batch_size, seed=args.seed,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
-                                input_scaling=args.input_scaling)
+                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp])
     world_size, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
     device = str(resolve_device(args.device, profiles=False).torch_device)
     if world_size > 1:

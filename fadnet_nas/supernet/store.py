@@ -38,6 +38,8 @@ MANIFEST = "supernet.json"
 #: learning-curve points of a supernet's training: each scores the widest subnet on the validation pairs,
 #: 2.2 s on an E6/D6 supernet at 128x256 on a 2-core VM, so the trainer's 40 took about 8 % of the training
 CURVE_POINTS = 12
+#: ``--amp`` of the supernet and search commands -> :attr:`SupernetSettings.amp`
+AMP_CHOICES = {"auto": None, "on": True, "off": False}
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,10 @@ class SupernetSettings:
     input_scaling: float = 0.0
     #: the training code's revision (:data:`~fadnet_nas.training.TRAINING_REVISION`); a manifest without one is 1
     training_revision: int = TRAINING_REVISION
+    #: mixed precision of the training (``TrainConfig.amp``): None, fp16 autocast with loss scaling on CUDA and
+    #: fp32 on the CPU; True, also bf16 autocast on the CPU (fast where it has AMX); False, fp32 everywhere.
+    #: Scoring is fp32 whatever this is.
+    amp: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(sorted({(int(e), int(d)) for e, d in self.pairs})))
@@ -73,7 +79,9 @@ class SupernetSettings:
                 "schedule_content": self.resolved_schedule().to_dict(), "steps": self.steps,
                 "crop": list(self.crop), "batch_size": self.batch_size, "train_samples": self.train_samples,
                 "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
-                "sandwich": self.sandwich.to_dict(), "input_scaling": self.input_scaling}
+                "sandwich": self.sandwich.to_dict(), "input_scaling": self.input_scaling,
+                # only when set, so that the supernets trained before the field existed keep their hashes
+                **({"amp": self.amp} if self.amp is not None else {})}
 
     @property
     def content_hash(self) -> str:
@@ -102,7 +110,8 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
         data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
         batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
         calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**sandwich),
-        training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0))
+        training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0),
+        amp=data.get("amp"))
 
 
 def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
@@ -199,7 +208,7 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
                          batch_size=settings.batch_size, crop_size=settings.crop, device=device, seed=settings.seed,
                          workers=workers, val_samples=settings.val_samples, progress=progress, report=report,
                          data_name=settings.data.split(":")[0], rank=rank, world_size=world_size,
-                         curve_points=CURVE_POINTS)
+                         curve_points=CURVE_POINTS, amp=settings.amp)
     trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich,
                               settings.input_scaling, settings.calibration_batches)
     if (folder / "last.pth").is_file():

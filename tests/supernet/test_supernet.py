@@ -15,7 +15,7 @@ from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
 from fadnet_nas.model import build_model
 from fadnet_nas.supernet import Supernet, slice_tensor
 from fadnet_nas.supernet.__main__ import main as supernet_main
-from fadnet_nas.supernet.store import SupernetSettings, find_supernet, open_trained, train_supernet
+from fadnet_nas.supernet.store import SupernetSettings, find_supernet, open_trained, settings_from_dict, train_supernet
 from fadnet_nas.supernet.training import Sandwich, SupernetTrainer
 from fadnet_nas.training import TrainConfig, load_schedule
 from fadnet_nas.training.schedule import scaled_schedule
@@ -159,7 +159,7 @@ def _trainer(settings: SupernetSettings, out) -> SupernetTrainer:
     val = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(*settings.crop))
     widest = Supernet(settings.base, settings.pairs).spec
     config = TrainConfig(spec=widest, schedule=scaled_schedule(load_schedule("synthetic"), settings.steps), out_dir=out,
-                         batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2)
+                         batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2, amp=settings.amp)
     return SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
 
 
@@ -261,6 +261,34 @@ def test_a_supernet_of_older_training_code_is_not_reused(trained, tmp_path):
     (before_upper / "supernet.json").write_text(json.dumps(manifest))
     assert open_trained(before_upper).settings.sandwich == Sandwich(settings.sandwich.random_subnets, upper="widest")
     assert find_supernet(settings, before_upper.parent) is None
+
+
+def test_bf16_autocast_is_its_own_supernet_and_a_manifest_without_it_reads_as_the_default(trained, tmp_path):
+    supernet, settings, _ = trained
+    assert "amp" not in settings.training_key()  # the default keeps the hashes of supernets trained before the field
+    assert open_trained(supernet.folder).settings.amp is None
+    bf16 = SupernetSettings(**{**settings.__dict__, "amp": True})
+    assert bf16.content_hash != settings.content_hash and bf16.training_key()["amp"] is True
+    assert settings_from_dict(bf16.to_dict(), "test").amp is True
+    assert find_supernet(bf16, supernet.folder.parent) is None
+    trainer = _trainer(bf16, None)
+    batch = next(iter(trainer._loader(0, 0, 1, 0)))
+    seen = []
+    hook = trainer.module.register_forward_hook(lambda m, a, out: seen.append(torch.is_autocast_enabled("cpu")))
+    loss, epe = trainer._train_step(batch, trainer.config.schedule.rounds[0].weights)
+    hook.remove()
+    assert seen == [True] * 3 and math.isfinite(loss) and math.isfinite(epe)  # largest, smallest, one random
+
+    class Stop(Exception):
+        pass
+
+    def check(t: SupernetTrainer) -> None:
+        seen.append(t.amp)
+        raise Stop
+
+    with pytest.raises(Stop):  # what a search's supernet training is configured with
+        train_supernet(bf16, tmp_path, progress=False, report=False, on_trainer=check)
+    assert seen[-1] is True
 
 
 def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
