@@ -42,7 +42,7 @@ from fadnet_nas.search.fidelity import kendall_tau
 from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, proxy_model
 from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
-from fadnet_nas.supernet.store import SupernetSettings, datasets, train_supernet
+from fadnet_nas.supernet.store import AMP_CHOICES, SupernetSettings, datasets, train_supernet
 from fadnet_nas.supernet.training import UPPERS, Sandwich
 from fadnet_nas.training import TRAINING_REVISION
 
@@ -161,6 +161,62 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
     return lines
 
 
+def reference_sets(results: dict, keys: list[str]) -> dict[str, dict[str, float]]:
+    """The references to rank against: each seed's, and (with two or more seeds) their mean, over the specs all seeds have."""
+    seeds = {"0": results["reference"], **results.get("reference_seeds", {})}
+    common = [k for k in keys if all(k in runs for runs in seeds.values())]
+    sets = {f"seed {s}": {k: runs[k]["epe"] for k in keys if k in runs} for s, runs in sorted(seeds.items(), key=lambda kv: int(kv[0]))}
+    if len(seeds) >= 2:
+        label = "mean of seeds " + ", ".join(sorted(seeds, key=int))
+        sets[label] = {k: sum(runs[k]["epe"] for runs in seeds.values()) / len(seeds) for k in common}
+    return sets
+
+
+def comparison(results: dict, estimates: dict[str, dict[str, float]], pairs: list[tuple[int, int]]) -> str:
+    """Kendall tau of each estimate (a column) against each reference set (a row), and the published order.
+
+    A seed's references as an estimate are not ranked against themselves, and against the mean of the
+    *other* seeds in the mean's row: how well one more standalone run agrees, the ceiling for any estimate.
+    """
+    keys = [f"{e}:{d}" for e, d in pairs]
+    sets = reference_sets(results, keys)
+    seeds = {"0": results["reference"], **results.get("reference_seeds", {})}
+    rows = ["| Kendall tau against | " + " | ".join(estimates) + " |", "|---|" + "---|" * len(estimates)]
+    for label, ref in sets.items():
+        cells = []
+        for name, scores in estimates.items():
+            seed = name.removeprefix("references, seed ") if name.startswith("references, seed ") else None
+            if seed is not None and label == f"seed {seed}":
+                cells.append("-")
+                continue
+            against = ref
+            if seed is not None and label.startswith("mean"):  # a seed against the mean of the *other* seeds
+                rest = [runs for s, runs in seeds.items() if s != seed]
+                against = {k: sum(r[k]["epe"] for r in rest) / len(rest) for k in ref}
+            both = [k for k in keys if k in against and k in scores]
+            cells.append(f"{kendall_tau([scores[k] for k in both], [against[k] for k in both]):.2f}" if len(both) >= 3 else "-")
+        rows.append(f"| {label} ({len(ref)} specs) | " + " | ".join(cells) + " |")
+    cells = []
+    for scores in estimates.values():
+        published = [(p, scores[f"{p[0]}:{p[1]}"]) for p in PUBLISHED if f"{p[0]}:{p[1]}" in scores]
+        cells.append("-" if len(published) < 2 else
+                     "yes" if all(a[1] < b[1] for a, b in zip(published, published[1:])) else "no")
+    rows.append("| published variants in the paper's order | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def estimates_of(results: dict, label: str, others: list[str]) -> dict[str, dict[str, float]]:
+    """The supernet scores of ``results`` and of each other results file, the proxy's, and each reference seed's."""
+    estimates = {label: results.get("supernet", {}).get("scores", {})}
+    for other in others:
+        estimates[Path(other).stem.removeprefix("supernet_fidelity_")] = json.loads(Path(other).read_text())["supernet"]["scores"]
+    estimates["proxy"] = {k: v["epe"] for k, v in results["proxy"].items()}
+    seeds = {"0": results["reference"], **results.get("reference_seeds", {})} if results.get("reference_seeds") else {}
+    for seed, runs in sorted(seeds.items(), key=lambda kv: int(kv[0])):  # each seed's references as an estimate: the ceiling
+        estimates[f"references, seed {seed}"] = {k: v["epe"] for k, v in runs.items()}
+    return estimates
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--specs", default=DEFAULT_SPECS, help="E:D ratio pairs over the FADNet++ backbone")
@@ -181,6 +237,7 @@ def main() -> None:
     p.add_argument("--budget-pairs-only", action="store_true",
                    help="cover only the budget's pairs, not also the scored specs outside them (FADNet-S at 66 ms)")
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
+    p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto", help="the supernet's mixed precision (on: bf16 on the CPU)")
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--device", default="cpu", help="torch device of every training and score (cpu, cuda)")
@@ -188,6 +245,8 @@ def main() -> None:
     p.add_argument("--keep-supernet", action="store_true",
                    help="keep the supernet scores already in --results (train only the standalone runs still missing)")
     p.add_argument("--table", action="store_true", help="print the table and summary of --results, run nothing")
+    p.add_argument("--compare", nargs="*", default=[], metavar="RESULTS",
+                   help="with --table: rank these results files' supernet scores too, against --results' references")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     pairs = parse_ratio_pairs(args.specs)
@@ -197,6 +256,7 @@ def main() -> None:
     if args.table:
         print(table(results, pairs))
         print("\n".join(summary(results, pairs)))
+        print(comparison(results, estimates_of(results, "supernet", args.compare), pairs))
         return
 
     def save() -> None:
@@ -213,7 +273,7 @@ def main() -> None:
         covered = tuple(sorted(set(covered) | set(pairs)))
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
-                                input_scaling=args.input_scaling)
+                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp])
     _, val = datasets(settings)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION,
@@ -227,6 +287,7 @@ def main() -> None:
     _standalone_runs(results, settings, pairs, base, args, save)
     print(table(results, pairs))
     print("\n".join(summary(results, pairs)))
+    print(comparison(results, estimates_of(results, "supernet", []), pairs))
 
 
 def _supernet_scores(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], args: argparse.Namespace) -> None:
