@@ -238,6 +238,7 @@ def main() -> None:
                    help="cover only the budget's pairs, not also the scored specs outside them (FADNet-S at 66 ms)")
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto", help="the supernet's mixed precision (on: bf16 on the CPU)")
+    p.add_argument("--grad-clip", type=float, default=SupernetSettings.grad_clip, help="the supernet's gradient-norm clip")
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--device", default="cpu", help="torch device of every training and score (cpu, cuda)")
@@ -273,7 +274,7 @@ def main() -> None:
         covered = tuple(sorted(set(covered) | set(pairs)))
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
-                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp])
+                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp], grad_clip=args.grad_clip)
     _, val = datasets(settings)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION,

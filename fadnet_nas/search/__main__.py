@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--supernet-amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision of a supernet trained for the search: auto (fp16 on CUDA, fp32 on the CPU), "
                         "on (also bf16 on the CPU), off")
+    p.add_argument("--supernet-grad-clip", type=float, default=SupernetSettings.grad_clip, metavar="NORM",
+                   help="clip each sandwich step's summed gradients to this total norm (default: none)")
     p.add_argument("--supernet-max", default=None, metavar="E,D",
                    help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
     p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
@@ -248,6 +250,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
     settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
                                 sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup, args.supernet_upper),
                                 input_scaling=args.supernet_input_scaling, amp=AMP_CHOICES[args.supernet_amp],
+                                grad_clip=args.supernet_grad_clip,
                                 **{k: v for k, v in quick.items() if k != "steps"})
     device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"

@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
+    p.add_argument("--grad-clip", type=float, default=SupernetSettings.grad_clip, metavar="NORM",
+                   help="clip each step's summed gradients to this total norm (default: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of data order, subnet draws and initial weights")
     p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
@@ -97,7 +99,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
                                 batch_size=args.batch_size, seed=args.seed,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
-                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp])
+                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp],
+                                grad_clip=args.grad_clip)
     world_size, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
     device = str(resolve_device(args.device, profiles=False).torch_device)
     if world_size > 1:

@@ -67,10 +67,14 @@ class SupernetSettings:
     #: fp32 on the CPU; True, also bf16 autocast on the CPU (fast where it has AMX); False, fp32 everywhere.
     #: Scoring is fp32 whatever this is.
     amp: bool | None = None
+    #: clip the summed gradients of a step to this total norm (``TrainConfig.grad_clip``; None: no clipping)
+    grad_clip: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(sorted({(int(e), int(d)) for e, d in self.pairs})))
         object.__setattr__(self, "crop", tuple(self.crop))
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise TrainingError(f"a supernet's grad_clip must be > 0 (or None), not {self.grad_clip}")
 
     def training_key(self) -> dict[str, Any]:
         """Everything but the covered pairs: supernets with equal keys are interchangeable where they overlap."""
@@ -81,7 +85,7 @@ class SupernetSettings:
                 "val_samples": self.val_samples, "calibration_batches": self.calibration_batches, "seed": self.seed,
                 "sandwich": self.sandwich.to_dict(), "input_scaling": self.input_scaling,
                 # only when set, so that the supernets trained before the field existed keep their hashes
-                **({"amp": self.amp} if self.amp is not None else {})}
+                **{k: v for k, v in (("amp", self.amp), ("grad_clip", self.grad_clip)) if v is not None}}
 
     @property
     def content_hash(self) -> str:
@@ -111,7 +115,7 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
         batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
         calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**sandwich),
         training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0),
-        amp=data.get("amp"))
+        amp=data.get("amp"), grad_clip=data.get("grad_clip"))
 
 
 def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
@@ -208,7 +212,7 @@ def _train(settings: SupernetSettings, folder: Path, device: str, progress: bool
                          batch_size=settings.batch_size, crop_size=settings.crop, device=device, seed=settings.seed,
                          workers=workers, val_samples=settings.val_samples, progress=progress, report=report,
                          data_name=settings.data.split(":")[0], rank=rank, world_size=world_size,
-                         curve_points=CURVE_POINTS, amp=settings.amp)
+                         curve_points=CURVE_POINTS, amp=settings.amp, grad_clip=settings.grad_clip)
     trainer = SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich,
                               settings.input_scaling, settings.calibration_batches)
     if (folder / "last.pth").is_file():

@@ -160,7 +160,5 @@ class SupernetTrainer(Trainer):
                 if self.sandwich.distill > 0:
                     target = final[0].detach()
                     teacher = (target, (target > 0) & (target < max_disp))
-        self.updating = True  # until the position moves past this step (see request_stop)
-        self.scaler.step(self.optimizer)
-        self.scaler.update()
+        self.optimizer_step()
         return total / len(subnets), largest_epe

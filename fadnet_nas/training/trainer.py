@@ -92,6 +92,9 @@ class TrainConfig:
     init: Path | None = None
     #: UNSAFE: let ``init`` and :meth:`Trainer.resume` read checkpoints that hold arbitrary Python objects
     trust_checkpoint: bool = False
+    #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
+    #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
+    grad_clip: float | None = None
 
 
 @dataclass
@@ -326,11 +329,18 @@ class Trainer:
         if not torch.isfinite(loss):
             raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
         self.scaler.scale(loss).backward()
-        self.updating = True  # until the position moves past this step (see request_stop)
-        self.scaler.step(self.optimizer)
-        self.scaler.update()
+        self.optimizer_step()
         mask = valid & (gt < self.config.spec.max_disp)
         return loss.item(), epe_metric(final[0].detach(), gt, mask)
+
+    def optimizer_step(self) -> None:
+        """The update from the accumulated gradients: clipped to ``grad_clip``, loss-scaled on CUDA AMP."""
+        self.updating = True  # until the position moves past this step (see request_stop)
+        if self.config.grad_clip is not None:
+            self.scaler.unscale_(self.optimizer)
+            torch.nn.utils.clip_grad_norm_(self.module.parameters(), self.config.grad_clip)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
 
     def weights_finite(self) -> bool:
         """Whether every parameter and buffer is finite (one device synchronisation)."""

@@ -159,7 +159,8 @@ def _trainer(settings: SupernetSettings, out) -> SupernetTrainer:
     val = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(*settings.crop))
     widest = Supernet(settings.base, settings.pairs).spec
     config = TrainConfig(spec=widest, schedule=scaled_schedule(load_schedule("synthetic"), settings.steps), out_dir=out,
-                         batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2, amp=settings.amp)
+                         batch_size=2, crop_size=settings.crop, progress=False, report=False, val_samples=2, amp=settings.amp,
+                         grad_clip=settings.grad_clip)
     return SupernetTrainer(config, train, val, settings.base, list(settings.pairs), settings.sandwich)
 
 
@@ -289,6 +290,29 @@ def test_bf16_autocast_is_its_own_supernet_and_a_manifest_without_it_reads_as_th
     with pytest.raises(Stop):  # what a search's supernet training is configured with
         train_supernet(bf16, tmp_path, progress=False, report=False, on_trainer=check)
     assert seen[-1] is True
+
+
+def test_grad_clip_bounds_the_norm_the_optimizer_sees_and_is_part_of_the_supernets_identity(tmp_path):
+    plain = _tiny(tmp_path)
+    clipped = SupernetSettings(**{**plain.__dict__, "grad_clip": 1e-3})
+    assert "grad_clip" not in plain.training_key() and clipped.training_key()["grad_clip"] == 1e-3
+    assert clipped.content_hash != plain.content_hash and settings_from_dict(clipped.to_dict(), "test").grad_clip == 1e-3
+    with pytest.raises(fadnet_nas.FadnetError, match="grad_clip"):
+        SupernetSettings(**{**plain.__dict__, "grad_clip": 0.0})
+    norms = {}
+    for name, settings in (("plain", plain), ("clipped", clipped)):
+        trainer = _trainer(settings, None)
+        step = trainer.optimizer.step
+
+        def record(*args, trainer=trainer, step=step, name=name, **kwargs):
+            grads = [q.grad for q in trainer.module.parameters() if q.grad is not None]
+            norms[name] = float(torch.nn.utils.get_total_norm(grads))
+            return step(*args, **kwargs)
+
+        trainer.optimizer.step = record
+        batch = next(iter(trainer._loader(0, 0, 1, 0)))
+        trainer._train_step(batch, trainer.config.schedule.rounds[0].weights)
+    assert norms["plain"] > 1e-2 and norms["clipped"] <= 1e-3 * (1 + 1e-4)
 
 
 def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
