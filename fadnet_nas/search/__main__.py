@@ -154,6 +154,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
     if trials < 1 or steps < 1 or args.supernet_steps < 1:
         raise UsageError("--trials, --proxy-steps and --supernet-steps must be >= 1")
+    if args.supernet_grad_clip is not None and not args.supernet_grad_clip > 0:
+        raise UsageError(f"--supernet-grad-clip must be > 0, not {args.supernet_grad_clip:g}")
     try:  # a bad --proxy-data fails here, in one line, before the study opens
         build_dataset(args.proxy_data, "train")
     except DataError as exc:

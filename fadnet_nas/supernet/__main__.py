@@ -94,6 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     crop = check_size(args.train_height, args.train_width, "--train-height/--train-width", exact=True)
     if args.steps < 1 or args.batch_size < 1 or args.random_subnets < 0 or args.distill < 0:
         raise UsageError("--steps and --batch-size must be >= 1, --random-subnets and --distill >= 0")
+    if args.grad_clip is not None and not args.grad_clip > 0:
+        raise UsageError(f"--grad-clip must be > 0, not {args.grad_clip:g}")
     specs = [resolve_spec(name) for name in args.score.split(",")] if args.score else []
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,

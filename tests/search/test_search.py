@@ -184,6 +184,15 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
     assert not (tmp_path / "x.db").exists()
 
 
+def test_a_bad_supernet_grad_clip_is_one_line_exit_2(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", "--supernet-grad-clip", "0",
+                           "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--supernet-grad-clip must be > 0" in lines[0]
+    assert not (tmp_path / "x.db").exists()
+
+
 def test_resume_requeues_a_trial_interrupted_by_ctrl_c(tmp_path):
     from fadnet_nas.search.study import requeue_interrupted
 
