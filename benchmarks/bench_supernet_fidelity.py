@@ -64,6 +64,16 @@ def _wider_worse(scores: dict[tuple[int, int], float], tolerance: float) -> tupl
     return worse, total
 
 
+def _in_paper_order(published: list[tuple[tuple[int, int], float]]) -> bool:
+    """Whether (pair, EPE) of published variants, listed in the paper's order, have rising EPEs."""
+    return all(a[1] < b[1] for a, b in zip(published, published[1:]))
+
+
+def _seed_runs(results: dict) -> dict[str, dict]:
+    """Every training seed's references, seed 0 (``reference``) first."""
+    return {"0": results["reference"], **results.get("reference_seeds", {})}
+
+
 def table(results: dict, pairs: list[tuple[int, int]]) -> str:
     seeds = sorted(results.get("reference_seeds", {}), key=int)
     rows = ["| E | D | reference EPE | x constant | " + "".join(f"seed {k} | " for k in seeds) + "supernet EPE | proxy EPE |",
@@ -122,7 +132,7 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
                          f"pairs (tolerance {tol:.0%})")
         published = [(p, by_pair[p]) for p in PUBLISHED if p in by_pair]
         if len(published) >= 2:
-            in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+            in_order = _in_paper_order(published)
             names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
             lines.append(f"published variants by the supernet: {names}: {'in' if in_order else 'NOT in'} the paper's order")
     by_ref = {tuple(map(int, k.split(":"))): results["reference"][k]["epe"] for k in have}
@@ -130,7 +140,7 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
     lines.append(f"references: a wider spec scores worse than a narrower one in {worse} of {total} comparable pairs")
     published = [(p, by_ref[p]) for p in PUBLISHED if p in by_ref]
     if len(published) >= 2:
-        in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+        in_order = _in_paper_order(published)
         names = ", ".join(f"{PUBLISHED[p]} {s:.3f}" for p, s in published)
         lines.append(f"published variants by the references: {names}: {'in' if in_order else 'NOT in'} the paper's order")
     for seed, runs in sorted(results.get("reference_seeds", {}).items(), key=lambda kv: int(kv[0])):
@@ -144,7 +154,7 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
             published = [(p, by_seed[p]) for p in PUBLISHED if p in by_seed]
             order = ""
             if len(published) >= 2:
-                in_order = all(a[1] < b[1] for a, b in zip(published, published[1:]))
+                in_order = _in_paper_order(published)
                 order = "; " + ", ".join(f"{PUBLISHED[p]} {v:.3f}" for p, v in published) + (" in" if in_order else " NOT in")
                 order += " the paper's order"
             lines.append(f"references of training seed {seed}: a wider spec scores worse in {worse} of {total} comparable pairs{order}")
@@ -163,7 +173,7 @@ def summary(results: dict, pairs: list[tuple[int, int]]) -> list[str]:
 
 def reference_sets(results: dict, keys: list[str]) -> dict[str, dict[str, float]]:
     """The references to rank against: each seed's, and (with two or more seeds) their mean, over the specs all seeds have."""
-    seeds = {"0": results["reference"], **results.get("reference_seeds", {})}
+    seeds = _seed_runs(results)
     common = [k for k in keys if all(k in runs for runs in seeds.values())]
     sets = {f"seed {s}": {k: runs[k]["epe"] for k in keys if k in runs} for s, runs in sorted(seeds.items(), key=lambda kv: int(kv[0]))}
     if len(seeds) >= 2:
@@ -180,7 +190,7 @@ def comparison(results: dict, estimates: dict[str, dict[str, float]], pairs: lis
     """
     keys = [f"{e}:{d}" for e, d in pairs]
     sets = reference_sets(results, keys)
-    seeds = {"0": results["reference"], **results.get("reference_seeds", {})}
+    seeds = _seed_runs(results)
     rows = ["| Kendall tau against | " + " | ".join(estimates) + " |", "|---|" + "---|" * len(estimates)]
     for label, ref in sets.items():
         cells = []
@@ -200,7 +210,7 @@ def comparison(results: dict, estimates: dict[str, dict[str, float]], pairs: lis
     for scores in estimates.values():
         published = [(p, scores[f"{p[0]}:{p[1]}"]) for p in PUBLISHED if f"{p[0]}:{p[1]}" in scores]
         cells.append("-" if len(published) < 2 else
-                     "yes" if all(a[1] < b[1] for a, b in zip(published, published[1:])) else "no")
+                     "yes" if _in_paper_order(published) else "no")
     rows.append("| published variants in the paper's order | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -211,7 +221,7 @@ def estimates_of(results: dict, label: str, others: list[str]) -> dict[str, dict
     for other in others:
         estimates[Path(other).stem.removeprefix("supernet_fidelity_")] = json.loads(Path(other).read_text())["supernet"]["scores"]
     estimates["proxy"] = {k: v["epe"] for k, v in results["proxy"].items()}
-    seeds = {"0": results["reference"], **results.get("reference_seeds", {})} if results.get("reference_seeds") else {}
+    seeds = _seed_runs(results) if results.get("reference_seeds") else {}
     for seed, runs in sorted(seeds.items(), key=lambda kv: int(kv[0])):  # each seed's references as an estimate: the ceiling
         estimates[f"references, seed {seed}"] = {k: v["epe"] for k, v in runs.items()}
     return estimates
