@@ -30,19 +30,21 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from torch.utils.data import Dataset, Subset
 from tqdm import tqdm
 
 import fadnet_nas
 from fadnet_nas.cost import resolve_device
 from fadnet_nas.cost.calibration import parse_ratio_pairs
+from fadnet_nas.data import train_and_val
 from fadnet_nas.evaluation import constant_guess, evaluate
 from fadnet_nas.files import atomic_write_text
 from fadnet_nas.search.accuracy import supernet_pairs
-from fadnet_nas.search.fidelity import kendall_tau
+from fadnet_nas.search.fidelity import disattenuated_correlation, kendall_tau, reference_noise
 from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, proxy_model
 from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
-from fadnet_nas.supernet.store import AMP_CHOICES, SupernetSettings, datasets, train_supernet
+from fadnet_nas.supernet.store import AMP_CHOICES, SupernetSettings, train_supernet
 from fadnet_nas.supernet.training import UPPERS, Sandwich
 from fadnet_nas.training import TRAINING_REVISION
 
@@ -215,6 +217,41 @@ def comparison(results: dict, estimates: dict[str, dict[str, float]], pairs: lis
     return "\n".join(rows)
 
 
+def noise_lines(results: dict, estimates: dict[str, dict[str, float]], pairs: list[tuple[int, int]]) -> list[str]:
+    """What the references' seed-to-seed noise allows (:func:`~fadnet_nas.search.fidelity.reference_noise`), and each
+    estimate's correlation with the references' mean before and after correcting for that noise."""
+    seeds = _seed_runs(results)
+    keys = [f"{e}:{d}" for e, d in pairs if all(f"{e}:{d}" in runs for runs in seeds.values())]
+    if len(seeds) < 2 or len(keys) < 3:
+        return []
+    order = sorted(seeds, key=int)
+    epes = [[seeds[s][k]["epe"] for s in order] for k in keys]
+    model = reference_noise(epes)
+    sim = model.simulate()
+    mean = [sum(row) / len(row) for row in epes]
+
+    others = "run vs others' mean"  # a key of ReferenceNoise.simulate
+
+    def fmt(name: str) -> str:
+        m, lo, hi = sim[name]
+        return f"{m:.2f} (10-90 %: {lo:.2f}-{hi:.2f})"
+    lines = [f"references' noise ({len(keys)} specs, {len(order)} seeds, log EPE): spread over specs {model.spread:.3f}, "
+             f"one run's noise {model.noise:.3f}; reliability of one run {model.reliability(1):.2f}, "
+             f"of the {len(order)}-seed mean {model.reliability(len(order)):.2f}",
+             f"the fitted model, simulated: one run against another tau {fmt('run vs run')}, one run against the other "
+             f"seeds' mean {fmt(others)}, a noiseless estimate against the {len(order)}-seed mean "
+             f"{fmt('truth vs mean')} (the ceiling of any estimate)",
+             f"one more standalone run of each spec: correlation {model.reliability(1) ** 0.5:.2f} with noiseless references "
+             "(the square root of one run's reliability)"]
+    for name, scores in estimates.items():
+        if name.startswith("references, seed ") or not all(k in scores for k in keys):
+            continue
+        r, corrected = disattenuated_correlation([scores[k] for k in keys], mean, model)
+        lines.append(f"{name}: Pearson r {r:.2f} of log EPE against the {len(order)}-seed mean; {corrected:.2f} corrected for "
+                     "the references' noise (the estimate's correlation with noiseless references)")
+    return lines
+
+
 def estimates_of(results: dict, label: str, others: list[str]) -> dict[str, dict[str, float]]:
     """The supernet scores of ``results`` and of each other results file, the proxy's, and each reference seed's."""
     estimates = {label: results.get("supernet", {}).get("scores", {})}
@@ -249,6 +286,9 @@ def main() -> None:
     p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling)
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto", help="the supernet's mixed precision (on: bf16 on the CPU)")
     p.add_argument("--grad-clip", type=float, default=SupernetSettings.grad_clip, help="the supernet's gradient-norm clip")
+    p.add_argument("--val-samples", type=int, default=None, metavar="N",
+                   help="validate the references and the supernet's scores on the first N validation pairs (default: the "
+                        "supernet's own, 16), each pair's EPE kept in --results; the training is the same whatever N")
     p.add_argument("--supernet-root", default="studies/supernets", help="where the supernet is trained or found")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--device", default="cpu", help="torch device of every training and score (cpu, cuda)")
@@ -267,7 +307,9 @@ def main() -> None:
     if args.table:
         print(table(results, pairs))
         print("\n".join(summary(results, pairs)))
-        print(comparison(results, estimates_of(results, "supernet", args.compare), pairs))
+        estimates = estimates_of(results, "supernet", args.compare)
+        print(comparison(results, estimates, pairs))
+        print("\n".join(noise_lines(results, estimates, pairs)))
         return
 
     def save() -> None:
@@ -285,36 +327,58 @@ def main() -> None:
     settings = SupernetSettings(base, covered, data=args.data, steps=args.supernet_steps,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
                                 input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp], grad_clip=args.grad_clip)
-    _, val = datasets(settings)
-    results["constant_epe"] = constant_guess(val, args.data, base.max_disp, settings.val_samples).epe
-    results["settings"] = {"training_revision": TRAINING_REVISION,
+    val_samples = args.val_samples or settings.val_samples
+    if results["reference"] and results.get("settings", {}).get("val_samples", settings.val_samples) != val_samples:
+        raise SystemExit(f"{path}: its runs were validated on {results['settings'].get('val_samples', settings.val_samples)} "
+                         f"pairs, not --val-samples {val_samples}; give another --results")
+    val = validation_pairs(settings, val_samples)
+    results["constant_epe"] = constant_guess(val, args.data, base.max_disp, val_samples).epe
+    results["settings"] = {"training_revision": TRAINING_REVISION, "val_samples": val_samples,
                            "data": args.data, "ref_steps": args.ref_steps, "supernet": settings.to_dict(), "threads": args.threads,
                            "device": args.device, "proxy": {"steps": ProxyConfig.steps, "crop": list(ProxyConfig.crop)}}
 
     # the supernet (trained once, or found: its manifest holds what its training cost) and its scores
     if not (args.keep_supernet and results.get("supernet")):
-        _supernet_scores(results, settings, pairs, args)
+        _supernet_scores(results, settings, pairs, args, val_samples)
         save()
-    _standalone_runs(results, settings, pairs, base, args, save)
+    _standalone_runs(results, settings, pairs, base, args, save, val, val_samples)
     print(table(results, pairs))
     print("\n".join(summary(results, pairs)))
-    print(comparison(results, estimates_of(results, "supernet", []), pairs))
+    estimates = estimates_of(results, "supernet", [])
+    print(comparison(results, estimates, pairs))
+    print("\n".join(noise_lines(results, estimates, pairs)))
 
 
-def _supernet_scores(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], args: argparse.Namespace) -> None:
+def validation_pairs(settings: SupernetSettings, count: int) -> Dataset:
+    """The first ``count`` validation pairs of the supernet's data (a generated pair is the same whatever the count)."""
+    return train_and_val(settings.data, settings.crop, settings.train_samples, count, settings.seed)[1]
+
+
+def per_pair_epe(model: torch.nn.Module, val: Dataset, data: str, device: str, max_disp: float, count: int) -> list[float]:
+    """EPE of each of the first ``count`` pairs of ``val``; their mean is :func:`evaluate`'s (per-image reduction)."""
+    return [float(evaluate(model, Subset(val, [i]), data, device, max_disp).all.epe) for i in range(min(count, len(val)))]
+
+
+def _supernet_scores(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], args: argparse.Namespace,
+                     val_samples: int) -> None:
     trained = train_supernet(settings, args.supernet_root, args.device, progress=True, report=True)
     train_cpu = trained.manifest.get("train_cpu_seconds_this_session")
     train_wall = trained.manifest.get("train_seconds_this_session")
-    scorer = trained.scorer(args.device)
+    scorer = trained.scorer(args.device, val_samples)
     started = time.process_time()
-    scores = {f"{e}:{d}": scorer.score_ratios(e, d) for e, d in tqdm(pairs, desc="supernet scores")}
+    scores, per_pair = {}, {}
+    for e, d in tqdm(pairs, desc="supernet scores"):
+        per_pair[f"{e}:{d}"] = per_pair_epe(scorer.subnet(e, d), scorer.val_data, scorer.data_name, args.device,
+                                           settings.base.max_disp, val_samples)
+        scores[f"{e}:{d}"] = sum(per_pair[f"{e}:{d}"]) / len(per_pair[f"{e}:{d}"])
     score_cpu = time.process_time() - started
-    results["supernet"] = {"hash": trained.content_hash, "scores": scores, "train_cpu_s": train_cpu, "train_wall_s": train_wall,
-                           "score_cpu_s": score_cpu, "cpu_s": None if train_cpu is None else train_cpu + score_cpu}
+    results["supernet"] = {"hash": trained.content_hash, "scores": scores, "per_pair": per_pair, "train_cpu_s": train_cpu,
+                           "train_wall_s": train_wall, "score_cpu_s": score_cpu,
+                           "cpu_s": None if train_cpu is None else train_cpu + score_cpu}
 
 
 def _standalone_runs(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], base: Spec, args: argparse.Namespace,
-                     save: Callable[[], None]) -> None:
+                     save: Callable[[], None], val: Dataset, val_samples: int) -> None:
     seeds = [int(s) for s in args.ref_seeds.split(",") if s.strip()]
     jobs = ([("proxy", 0, e, d) for e, d in pairs] + [("reference", 0, e, d) for e, d in pairs]
             + [("reference", s, e, d) for s in seeds for e, d in pairs])
@@ -329,17 +393,16 @@ def _standalone_runs(results: dict, settings: SupernetSettings, pairs: list[tupl
                               train_samples=settings.train_samples, val_samples=settings.val_samples, data=args.data))
         config = ProxyConfig(**{**config.__dict__, "device": args.device})
         started = time.process_time()
-        if seed == 0:
-            epe = proxy_epe(spec, config)
-        else:  # the same data (seed 0's), another initialisation and batch order
-            train, val = proxy_datasets(config)
+        if kind == "proxy":  # the search's old estimate, validated as the search did
+            done[key] = {"epe": proxy_epe(spec, config), "cpu_s": time.process_time() - started, "steps": config.steps, "seed": seed}
+        else:  # the same data (seed 0's), the seed's initialisation and batch order
+            train, _ = proxy_datasets(config)
             model = proxy_model(spec, ProxyConfig(**{**config.__dict__, "seed": seed}), train)
-            epe = float(evaluate(model, val, args.data.split(":")[0], args.device, spec.max_disp,
-                                 max_samples=config.val_samples).all.epe)
-        done[key] = {"epe": epe, "cpu_s": time.process_time() - started, "steps": config.steps, "seed": seed}
+            per_pair = per_pair_epe(model, val, args.data.split(":")[0], args.device, spec.max_disp, val_samples)
+            done[key] = {"epe": sum(per_pair) / len(per_pair), "cpu_s": time.process_time() - started, "steps": config.steps,
+                         "seed": seed, "per_pair": per_pair}
         save()
-        tqdm.write(f"{kind} E={e} D={d} seed {seed}: EPE {epe:.3f}")
-
+        tqdm.write(f"{kind} E={e} D={d} seed {seed}: EPE {done[key]['epe']:.3f}")
 
 if __name__ == "__main__":
     main()

@@ -27,7 +27,16 @@ from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
 from ..supernet.store import AMP_CHOICES, SupernetSettings
 from ..supernet.training import UPPERS, Sandwich
-from .accuracy import ProxyAccuracy, SupernetAccuracy, pairs_up_to, parse_accuracy, ratio_pairs, supernet_accuracy, supernet_pairs
+from .accuracy import (
+    SCORE_SAMPLES,
+    ProxyAccuracy,
+    SupernetAccuracy,
+    pairs_up_to,
+    parse_accuracy,
+    ratio_pairs,
+    supernet_accuracy,
+    supernet_pairs,
+)
 from .export import export_report, export_study
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
@@ -101,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "on (also bf16 on the CPU), off")
     p.add_argument("--supernet-grad-clip", type=float, default=SupernetSettings.grad_clip, metavar="NORM",
                    help="clip each sandwich step's summed gradients to this total norm (default: none)")
+    p.add_argument("--supernet-val-samples", type=int, default=None, metavar="N",
+                   help=f"validation pairs each candidate's supernet score is the EPE over (default {SCORE_SAMPLES}; "
+                        "made once, kept in memory, about 1 MB a pair)")
     p.add_argument("--supernet-max", default=None, metavar="E,D",
                    help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
     p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
@@ -154,6 +166,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
     if trials < 1 or steps < 1 or args.supernet_steps < 1:
         raise UsageError("--trials, --proxy-steps and --supernet-steps must be >= 1")
+    if args.supernet_val_samples is not None and args.supernet_val_samples < 1:
+        raise UsageError(f"--supernet-val-samples must be >= 1, not {args.supernet_val_samples}")
     if args.supernet_grad_clip is not None and not args.supernet_grad_clip > 0:
         raise UsageError(f"--supernet-grad-clip must be > 0, not {args.supernet_grad_clip:g}")
     try:  # a bad --proxy-data fails here, in one line, before the study opens
@@ -208,7 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if retried:
         report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
-    scored_by = (f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else
+    scored_by = (f"supernet {accuracy.supernet_hash} on {accuracy.score_samples} validation pairs" if kind == "supernet" else
                  f"proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size}")
     runs_as = f"{args.backend}/{'+'.join(space.precisions or (args.precision,))}"
     report.say(f"study {name!r} in {args.storage}: {trials} trials ({sampler}), budget {args.budget_ms:g} ms on {label} ({runs_as}) "
@@ -219,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 log=report.say, accuracy=accuracy, backend=args.backend, precision=args.precision)
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
     weights = accuracy.weights if kind == "supernet" else None
-    source = f"supernet {accuracy.key.split(':', 1)[1]}" if kind == "supernet" else None
+    source = f"supernet {accuracy.supernet_hash}" if kind == "supernet" else None
     report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
                                                      weights=weights, weights_source=source)))
     return EXIT_OK
@@ -256,7 +270,9 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
                                 **{k: v for k, v in quick.items() if k != "steps"})
     device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"
-    accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log)
+    score_samples = args.supernet_val_samples or quick.get("val_samples", SCORE_SAMPLES)
+    accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log,
+                                 score_samples)
     return accuracy, [p for p in pairs if accuracy.covers(base.replace(encoder_ratio=p[0], decoder_ratio=p[1]))]
 
 

@@ -29,6 +29,9 @@ from ..training import TRAINING_REVISION, load_schedule
 from .proxy import ProxyConfig, proxy_epe
 
 Pair = tuple[int, int]
+#: validation pairs a search's supernet score is the EPE over (``search --supernet-val-samples``): the supernet's own 16
+#: rank the same 12 subnets as 256 pairs do at Kendall tau 0.39, 128 at 0.76 (README, "Supernet fidelity")
+SCORE_SAMPLES = 128
 RATIO_KEYS = ("encoder_ratio", "decoder_ratio")
 
 
@@ -77,29 +80,41 @@ class SupernetAccuracy:
 
     trained: TrainedSupernet
     device: str = "cpu"
+    #: validation pairs a score is the EPE over (None: the supernet's own ``val_samples``, which its training validated on)
+    val_samples: int | None = None
     source: str = "supernet"
     _scorer: SupernetScorer | None = field(default=None, init=False, repr=False)
 
     @property
+    def score_samples(self) -> int:
+        return self.trained.settings.val_samples if self.val_samples is None else self.val_samples
+
+    @property
+    def supernet_hash(self) -> str:
+        return self.trained.content_hash
+
+    @property
     def key(self) -> str:
-        return f"supernet:{self.trained.content_hash}"
+        # scores over the supernet's own validation pairs keep the key they had before the count could be chosen
+        own = self.score_samples == self.trained.settings.val_samples
+        return f"supernet:{self.trained.content_hash}" + ("" if own else f":val{self.score_samples}")
 
     def settings(self) -> dict[str, Any]:
         s = self.trained.settings
         return {"source": "supernet", "supernet": s.content_hash, "steps": s.steps, "crop": list(s.crop),
-                "batch_size": s.batch_size, "val_samples": s.val_samples, "data": s.data,
+                "batch_size": s.batch_size, "val_samples": s.val_samples, "score_samples": self.score_samples, "data": s.data,
                 "widest": list(s.widest), "sandwich": s.sandwich.to_dict()}
 
     @property
     def scorer(self) -> SupernetScorer:
         if self._scorer is None:
-            self._scorer = self.trained.scorer(self.device)
+            self._scorer = self.trained.scorer(self.device, self.score_samples)
         return self._scorer
 
     def constant_epe(self) -> float:
         """EPE of the best constant guess on the validation pairs every subnet is scored on."""
         s = self.trained.settings
-        return constant_guess(self.scorer.val_data, s.data.split(":")[0], s.base.max_disp, s.val_samples).epe
+        return constant_guess(self.scorer.val_data, s.data.split(":")[0], s.base.max_disp, self.score_samples).epe
 
     def weights(self, spec: Spec) -> dict[str, Tensor]:
         """The weights ``spec`` inherits from the supernet, BN recalibrated (what export writes beside it)."""
@@ -184,7 +199,7 @@ def parse_accuracy(value: str) -> tuple[str, str | None]:
 
 
 def supernet_accuracy(settings: SupernetSettings, path: str | None, root: str | Path, device: str, progress: bool,
-                      log: Callable[[str], None]) -> SupernetAccuracy:
+                      log: Callable[[str], None], val_samples: int | None = None) -> SupernetAccuracy:
     """The supernet estimate for a search: the given one, a matching finished one under ``root``, or a new one.
 
     A new one is trained here (resumably: rerun the command after an interruption to continue it).
@@ -199,15 +214,15 @@ def supernet_accuracy(settings: SupernetSettings, path: str | None, root: str | 
             log(f"note: supernet {trained.content_hash} reaches E={wide[0]} D={wide[1]}; candidates wider than that "
                 "that could meet the budget are left unscored")
         log(f"accuracy: supernet {trained.content_hash} from {trained.folder}")
-        return SupernetAccuracy(trained, device)
+        return SupernetAccuracy(trained, device, val_samples)
     found = find_supernet(settings, root)
     if found is not None:
         log(f"accuracy: reusing supernet {found.content_hash} ({found.folder}; widths up to "
             f"E={found.settings.widest[0]} D={found.settings.widest[1]})")
-        return SupernetAccuracy(found, device)
+        return SupernetAccuracy(found, device, val_samples)
     e, d = settings.widest
     log(f"accuracy: training supernet {settings.content_hash} over {len(settings.pairs)} pairs (widths up to E={e} D={d}), "
         f"{settings.steps} steps with the sandwich rule at {settings.crop[0]}x{settings.crop[1]} into "
         f"{Path(root) / settings.content_hash}; interrupted, it resumes when the command is run again")
     trained = train_supernet(settings, root, device, progress=progress, report=progress)
-    return SupernetAccuracy(trained, device)
+    return SupernetAccuracy(trained, device, val_samples)

@@ -187,7 +187,7 @@ class SearchObjective:
         trial.set_user_attr("accuracy_key", self.accuracy.key)
         trial.set_user_attr("accuracy_source", self.accuracy.source)
         if self.accuracy.source == "supernet":
-            trial.set_user_attr("supernet_hash", self.accuracy.key.split(":", 1)[1])
+            trial.set_user_attr("supernet_hash", self.accuracy.supernet_hash)
         trial.set_user_attr("spec", spec.to_dict())
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         cached = self._cached(trial, content_hash)

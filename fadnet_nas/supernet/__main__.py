@@ -24,7 +24,7 @@ import torch.distributed as dist
 from .. import cli
 from ..cost import resolve_device
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
-from ..search.accuracy import SupernetAccuracy, pairs_up_to, supernet_pairs
+from ..search.accuracy import SCORE_SAMPLES, SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
 from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
                    help="after training, score these specs (files or variant names) as the search would")
+    p.add_argument("--score-samples", type=int, default=SCORE_SAMPLES, metavar="N",
+                   help=f"validation pairs each --score is the EPE over (default {SCORE_SAMPLES}, as the search)")
     return p
 
 
@@ -96,6 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--steps and --batch-size must be >= 1, --random-subnets and --distill >= 0")
     if args.grad_clip is not None and not args.grad_clip > 0:
         raise UsageError(f"--grad-clip must be > 0, not {args.grad_clip:g}")
+    if args.score_samples < 1:
+        raise UsageError(f"--score-samples must be >= 1, not {args.score_samples}")
     specs = [resolve_spec(name) for name in args.score.split(",")] if args.score else []
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
@@ -129,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     scores = []
     if specs:
-        estimate = SupernetAccuracy(trained, device)
+        estimate = SupernetAccuracy(trained, device, args.score_samples)
         for spec in specs:
             if not estimate.covers(spec):
                 raise UsageError(f"--score: {spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) is not a subnet "

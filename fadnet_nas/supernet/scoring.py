@@ -59,6 +59,23 @@ def recalibrate_bn(model: nn.Module, batches: list[tuple[Tensor, Tensor]], devic
     return model
 
 
+class CachedDataset(Dataset):
+    """``dataset``'s items, each made once and then kept: a search scores every candidate on the same validation pairs,
+    and a generated pair costs more to make than a small subnet's forward pass (about 1 MB a pair at 128x256)."""
+
+    def __init__(self, dataset: Dataset) -> None:
+        self.dataset = dataset
+        self._items: dict[int, object] = {}
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> object:
+        if index not in self._items:
+            self._items[index] = self.dataset[index]
+        return self._items[index]
+
+
 @dataclass
 class SupernetScorer:
     """Validation EPE of any (E, D) a supernet covers; ``score(spec)`` is what the search calls."""

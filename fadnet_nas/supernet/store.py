@@ -23,13 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from ..data import train_and_val
-from ..errors import CheckpointError, TrainingError
+from ..errors import CheckpointError, TrainingError, UsageError
 from ..files import atomic_write_text
 from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
 from ..training import TRAINING_REVISION, TrainConfig, load_schedule
 from ..training.schedule import Schedule, scaled_schedule
-from .scoring import SupernetScorer, calibration_batches
+from .scoring import CachedDataset, SupernetScorer, calibration_batches
 from .slicing import Pair, Supernet
 from .training import Sandwich, SupernetTrainer
 
@@ -145,11 +145,16 @@ class TrainedSupernet:
                                   f"({str(exc).splitlines()[0]})") from None
         return net.to(device).eval()
 
-    def scorer(self, device: str = "cpu") -> SupernetScorer:
-        train, val = datasets(self.settings)
+    def scorer(self, device: str = "cpu", val_samples: int | None = None) -> SupernetScorer:
+        """A scorer of this supernet's subnets, validated on its first ``val_samples`` validation pairs (default: the
+        :attr:`SupernetSettings.val_samples` its training validated on; a generated pair is the same whatever the count)."""
         s = self.settings
+        count = s.val_samples if val_samples is None else val_samples
+        if count < 1:
+            raise UsageError(f"a supernet's scores need >= 1 validation pair, not {count}")
+        train, val = train_and_val(s.data, s.crop, s.train_samples, count, s.seed)
         calibration = calibration_batches(train, s.crop, s.calibration_batches, s.batch_size, s.seed)
-        return SupernetScorer(self.load(device), val, calibration, s.data.split(":")[0], device, s.val_samples)
+        return SupernetScorer(self.load(device), CachedDataset(val), calibration, s.data.split(":")[0], device, count)
 
 
 def open_trained(folder: str | Path) -> TrainedSupernet:

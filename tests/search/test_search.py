@@ -184,12 +184,14 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
     assert not (tmp_path / "x.db").exists()
 
 
-def test_a_bad_supernet_grad_clip_is_one_line_exit_2(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", "--supernet-grad-clip", "0",
+@pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip must be > 0"),
+                                                      ("--supernet-val-samples", "0", "--supernet-val-samples must be >= 1")])
+def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, message):
+    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", flag, value,
                            "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--supernet-grad-clip must be > 0" in lines[0]
+    assert len(lines) == 1 and message in lines[0]
     assert not (tmp_path / "x.db").exists()
 
 
@@ -353,10 +355,15 @@ def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_a
     spec = fadnet_nas.load_spec(tmp_path / "studies" / entry["spec"])
     model = fadnet_nas.build_model(spec)
     fadnet_nas.load_checkpoint(model, tmp_path / "studies" / entry["weights"])
-    # a tighter budget needs only narrower subnets: the same supernet is reused, nothing is trained
-    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40"]) == 0
+    # a tighter budget needs only narrower subnets: the same supernet is reused, nothing is trained; scored over
+    # more validation pairs than its own, the trials say so in their cache key
+    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40", "--supernet-val-samples", "3"]) == 0
     out = capsys.readouterr().out
     assert f"reusing supernet {supernet_hash}" in out and "training supernet" not in out
+    assert f"scored by the supernet {supernet_hash} on 3 validation pairs" in out
+    tight = optuna.load_study(study_name=f"tiny-agx-40ms-576x960-sn{supernet_hash[:8]}-quick",
+                              storage=f"sqlite:///{tmp_path / 'fadnet.db'}")
+    assert {t.user_attrs["accuracy_key"] for t in tight.trials} == {f"supernet:{supernet_hash}:val3"}
     assert len(list((tmp_path / "studies" / "supernets").glob("*/supernet.json"))) == 1
     # a re-export slices the weights out of the study's supernet again
     code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{tmp_path / 'fadnet.db'}", "--study-name",

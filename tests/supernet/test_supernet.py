@@ -8,11 +8,15 @@ import shutil
 
 import pytest
 import torch
+from torch.utils.data import Subset
 
 import fadnet_nas
 import fadnet_nas.cli
 from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
+from fadnet_nas.errors import UsageError
+from fadnet_nas.evaluation import evaluate
 from fadnet_nas.model import build_model
+from fadnet_nas.search.accuracy import SupernetAccuracy
 from fadnet_nas.supernet import Supernet, slice_tensor
 from fadnet_nas.supernet.__main__ import main as supernet_main
 from fadnet_nas.supernet.store import SupernetSettings, find_supernet, open_trained, settings_from_dict, train_supernet
@@ -244,6 +248,29 @@ def test_scores_are_deterministic_and_a_finished_supernet_is_found_again(trained
     assert find_supernet(SupernetSettings(**{**settings.__dict__, "pairs": ((3, 1),)}), root) is None
 
 
+def test_scores_over_more_validation_pairs_extend_the_supernets_own_and_have_their_own_key(trained):
+    supernet, settings, _ = trained
+    own, more = supernet.scorer(), supernet.scorer(val_samples=settings.val_samples + 2)
+    assert own.val_samples == settings.val_samples and len(more.val_data) == settings.val_samples + 2
+    # the first pairs of a longer set are the supernet's own pairs (a generated pair does not depend on the count)
+    for i in range(settings.val_samples):
+        assert torch.equal(own.val_data[i]["left"], more.val_data[i]["left"])
+    assert more.val_data[0] is more.val_data[0]  # made once, then kept
+    model = own.subnet(1, 1)
+    per_pair = [evaluate(model, Subset(more.val_data, [i]), "synthetic", "cpu", BASE.max_disp).all.epe
+                for i in range(settings.val_samples + 2)]
+    assert more.score_ratios(1, 1) == pytest.approx(sum(per_pair) / len(per_pair), rel=1e-6)
+    assert own.score_ratios(1, 1) == pytest.approx(sum(per_pair[: settings.val_samples]) / settings.val_samples, rel=1e-6)
+    # the search's cache keys: unchanged over the supernet's own pairs, another one over more
+    assert SupernetAccuracy(supernet).key == SupernetAccuracy(supernet, val_samples=settings.val_samples).key == (
+        f"supernet:{supernet.content_hash}")
+    wider = SupernetAccuracy(supernet, val_samples=settings.val_samples + 2)
+    assert wider.key == f"supernet:{supernet.content_hash}:val{settings.val_samples + 2}"
+    assert wider.supernet_hash == supernet.content_hash and wider.settings()["score_samples"] == settings.val_samples + 2
+    with pytest.raises(UsageError, match="validation pair"):
+        supernet.scorer(val_samples=0)
+
+
 def test_a_supernet_of_older_training_code_is_not_reused(trained, tmp_path):
     supernet, settings, _ = trained
     old = tmp_path / "old" / supernet.folder.name
@@ -317,14 +344,18 @@ def test_grad_clip_bounds_the_norm_the_optimizer_sees_and_is_part_of_the_superne
 
 def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
     args = ["--max-ratios", "2,1", "--space", "ratio-pairs", "--steps", "4", "--train-height", "64", "--train-width", "128",
-            "--batch-size", "2", "--root", str(tmp_path), "--no-progress", "--score", "fadnet-t"]
+            "--batch-size", "2", "--root", str(tmp_path), "--no-progress", "--score-samples", "3", "--score", "fadnet-t"]
     assert fadnet_nas.cli.run(supernet_main, args) == 0
     out = capsys.readouterr().out
     assert "fadnet-t" in out and "EPE" in out
     folders = [p.parent for p in tmp_path.glob("*/supernet.json")]
     assert len(folders) == 1
+    score = open_trained(folders[0]).scorer(val_samples=3).score_ratios(2, 1)
+    assert f"EPE {score:.3f}" in out  # over --score-samples validation pairs
     # run again: the finished supernet is opened, not trained again
     assert fadnet_nas.cli.run(supernet_main, args) == 0
     assert "round 1" not in capsys.readouterr().out
     assert fadnet_nas.cli.run(supernet_main, [*args[:-1], "fadnet-s"]) == 2
     assert "is not a subnet of the supernet" in capsys.readouterr().err
+    assert fadnet_nas.cli.run(supernet_main, [*args[:-3], "0", "--score", "fadnet-t"]) == 2
+    assert "--score-samples must be >= 1" in capsys.readouterr().err
