@@ -12,6 +12,10 @@ For each spec it measures, on the embedded synthetic data:
   batch order; the same data): how well two standalone runs of the same length agree bounds what any
   estimate can reach against one of them.
 
+With ``--val-samples N`` the references and the supernet are validated on N pairs instead of the supernet's 16
+(the same trainings), and each pair's EPE is kept. ``--table`` also fits a noise model to the seeds' references
+(:func:`fadnet_nas.search.fidelity.reference_noise`): what a noiseless estimate could reach against their mean.
+
 It reports Kendall's tau of each estimate against the references, the CPU-seconds of each approach,
 how often a wider subnet (E' >= E, D' >= D) scores worse than a narrower one, and whether the
 published variants among the specs come out in the paper's order. Finished runs are kept in
