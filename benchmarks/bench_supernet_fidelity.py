@@ -40,7 +40,6 @@ from tqdm import tqdm
 import fadnet_nas
 from fadnet_nas.cost import resolve_device
 from fadnet_nas.cost.calibration import parse_ratio_pairs
-from fadnet_nas.data import train_and_val
 from fadnet_nas.evaluation import constant_guess, evaluate
 from fadnet_nas.files import atomic_write_text
 from fadnet_nas.search.accuracy import supernet_pairs
@@ -48,7 +47,7 @@ from fadnet_nas.search.fidelity import disattenuated_correlation, kendall_tau, r
 from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, proxy_model
 from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
-from fadnet_nas.supernet.store import AMP_CHOICES, SupernetSettings, train_supernet
+from fadnet_nas.supernet.store import AMP_CHOICES, SupernetSettings, datasets, train_supernet
 from fadnet_nas.supernet.training import UPPERS, Sandwich
 from fadnet_nas.training import TRAINING_REVISION
 
@@ -233,7 +232,6 @@ def noise_lines(results: dict, estimates: dict[str, dict[str, float]], pairs: li
     model = reference_noise(epes)
     sim = model.simulate()
     mean = [sum(row) / len(row) for row in epes]
-
     others = "run vs others' mean"  # a key of ReferenceNoise.simulate
 
     def fmt(name: str) -> str:
@@ -335,7 +333,7 @@ def main() -> None:
     if results["reference"] and results.get("settings", {}).get("val_samples", settings.val_samples) != val_samples:
         raise SystemExit(f"{path}: its runs were validated on {results['settings'].get('val_samples', settings.val_samples)} "
                          f"pairs, not --val-samples {val_samples}; give another --results")
-    val = validation_pairs(settings, val_samples)
+    _, val = datasets(settings, val_samples)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION, "val_samples": val_samples,
                            "data": args.data, "ref_steps": args.ref_steps, "supernet": settings.to_dict(), "threads": args.threads,
@@ -351,11 +349,6 @@ def main() -> None:
     estimates = estimates_of(results, "supernet", [])
     print(comparison(results, estimates, pairs))
     print("\n".join(noise_lines(results, estimates, pairs)))
-
-
-def validation_pairs(settings: SupernetSettings, count: int) -> Dataset:
-    """The first ``count`` validation pairs of the supernet's data (a generated pair is the same whatever the count)."""
-    return train_and_val(settings.data, settings.crop, settings.train_samples, count, settings.seed)[1]
 
 
 def per_pair_epe(model: torch.nn.Module, val: Dataset, data: str, device: str, max_disp: float, count: int) -> list[float]:
@@ -407,6 +400,7 @@ def _standalone_runs(results: dict, settings: SupernetSettings, pairs: list[tupl
                          "seed": seed, "per_pair": per_pair}
         save()
         tqdm.write(f"{kind} E={e} D={d} seed {seed}: EPE {done[key]['epe']:.3f}")
+
 
 if __name__ == "__main__":
     main()

@@ -118,9 +118,11 @@ def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
         amp=data.get("amp"), grad_clip=data.get("grad_clip"))
 
 
-def datasets(settings: SupernetSettings):  # noqa: ANN201 - (train, val) torch data sets
-    """The training and validation sets of a supernet (generated data: sized by ``crop``)."""
-    return train_and_val(settings.data, settings.crop, settings.train_samples, settings.val_samples, settings.seed)
+def datasets(settings: SupernetSettings, val_samples: int | None = None):  # noqa: ANN201 - (train, val) torch data sets
+    """The training and validation sets of a supernet (generated data: sized by ``crop``); the validation set holds
+    ``val_samples`` pairs (default: the settings' own), whose first ones are the same whatever the count."""
+    count = settings.val_samples if val_samples is None else val_samples
+    return train_and_val(settings.data, settings.crop, settings.train_samples, count, settings.seed)
 
 
 @dataclass
@@ -152,7 +154,7 @@ class TrainedSupernet:
         count = s.val_samples if val_samples is None else val_samples
         if count < 1:
             raise UsageError(f"a supernet's scores need >= 1 validation pair, not {count}")
-        train, val = train_and_val(s.data, s.crop, s.train_samples, count, s.seed)
+        train, val = datasets(s, count)
         calibration = calibration_batches(train, s.crop, s.calibration_batches, s.batch_size, s.seed)
         return SupernetScorer(self.load(device), CachedDataset(val), calibration, s.data.split(":")[0], device, count)
 
