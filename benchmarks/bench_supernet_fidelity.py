@@ -19,14 +19,18 @@ With ``--val-samples N`` the references and the supernet are validated on N pair
 It reports Kendall's tau of each estimate against the references, the CPU-seconds of each approach,
 how often a wider subnet (E' >= E, D' >= D) scores worse than a narrower one, and whether the
 published variants among the specs come out in the paper's order. Finished runs are kept in
-``--results`` (JSON) as they finish, so a stopped benchmark resumes where it was.
+``--results`` (JSON) as they finish, so a stopped benchmark resumes where it was. ``--shard I/N`` runs
+every N-th standalone run only (from the I-th): N processes of one thread each share the CPU's cores
+and one results file (each save merges, under a lock, what the others have written).
 
     python benchmarks/bench_supernet_fidelity.py [--specs 1:1,2:1,...] [--ref-steps 800] [--table]
+    python benchmarks/bench_supernet_fidelity.py --keep-supernet --threads 1 --shard 0/2 &  # and --shard 1/2
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import os
 import time
@@ -297,6 +301,9 @@ def main() -> None:
     p.add_argument("--results", default="benchmarks/results/supernet_fidelity.json", help="JSON of finished runs (resumed)")
     p.add_argument("--keep-supernet", action="store_true",
                    help="keep the supernet scores already in --results (train only the standalone runs still missing)")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="run only the standalone runs whose place in the job list is I modulo N (N processes share one "
+                        "--results; needs its supernet scores already there: --keep-supernet)")
     p.add_argument("--table", action="store_true", help="print the table and summary of --results, run nothing")
     p.add_argument("--compare", nargs="*", default=[], metavar="RESULTS",
                    help="with --table: rank these results files' supernet scores too, against --results' references")
@@ -314,9 +321,17 @@ def main() -> None:
         print("\n".join(noise_lines(results, estimates, pairs)))
         return
 
+    shard = _parse_shard(p, args.shard)
+    if shard is not None and not (args.keep_supernet and results.get("supernet")):
+        p.error(f"--shard needs the supernet's scores already in {path} and --keep-supernet (score it first, unsharded)")
+
     def save() -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps(results, indent=2) + "\n")
+        with open(path.with_name(path.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # other shards' runs, written since this one read the file, are kept
+            if path.is_file():
+                _merge_runs(results, json.loads(path.read_text()))
+            atomic_write_text(path, json.dumps(results, indent=2) + "\n")
 
     if revision != TRAINING_REVISION:  # its finished runs were trained by other code: resuming would mix the two
         raise SystemExit(f"{path}: holds runs of training revision {revision}, this code is {TRAINING_REVISION}; "
@@ -333,6 +348,9 @@ def main() -> None:
     if results["reference"] and results.get("settings", {}).get("val_samples", settings.val_samples) != val_samples:
         raise SystemExit(f"{path}: its runs were validated on {results['settings'].get('val_samples', settings.val_samples)} "
                          f"pairs, not --val-samples {val_samples}; give another --results")
+    if results["reference"] and results.get("settings", {}).get("ref_steps", args.ref_steps) != args.ref_steps:
+        raise SystemExit(f"{path}: its references were trained for {results['settings']['ref_steps']} steps, not "
+                         f"--ref-steps {args.ref_steps}; give another --results")
     _, val = datasets(settings, val_samples)
     results["constant_epe"] = constant_guess(val, args.data, base.max_disp, val_samples).epe
     results["settings"] = {"training_revision": TRAINING_REVISION, "val_samples": val_samples,
@@ -343,12 +361,34 @@ def main() -> None:
     if not (args.keep_supernet and results.get("supernet")):
         _supernet_scores(results, settings, pairs, args, val_samples)
         save()
-    _standalone_runs(results, settings, pairs, base, args, save, val, val_samples)
+    _standalone_runs(results, settings, pairs, base, args, save, val, val_samples, shard)
     print(table(results, pairs))
     print("\n".join(summary(results, pairs)))
     estimates = estimates_of(results, "supernet", [])
     print(comparison(results, estimates, pairs))
     print("\n".join(noise_lines(results, estimates, pairs)))
+
+
+def _parse_shard(parser: argparse.ArgumentParser, text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        index, count = (int(part) for part in text.split("/"))
+    except ValueError:
+        parser.error(f"--shard {text!r}: give I/N, e.g. 0/2")
+    if not 0 <= index < count:
+        parser.error(f"--shard {text!r}: I must be in 0..N-1")
+    return index, count
+
+
+def _merge_runs(results: dict, on_disk: dict) -> None:
+    """Add to ``results`` the standalone runs that ``on_disk`` holds and it has not (another shard's)."""
+    for kind in ("reference", "proxy"):
+        for key, run in on_disk.get(kind, {}).items():
+            results.setdefault(kind, {}).setdefault(key, run)
+    for seed, runs in on_disk.get("reference_seeds", {}).items():
+        for key, run in runs.items():
+            results.setdefault("reference_seeds", {}).setdefault(seed, {}).setdefault(key, run)
 
 
 def per_pair_epe(model: torch.nn.Module, val: Dataset, data: str, device: str, max_disp: float, count: int) -> list[float]:
@@ -375,10 +415,12 @@ def _supernet_scores(results: dict, settings: SupernetSettings, pairs: list[tupl
 
 
 def _standalone_runs(results: dict, settings: SupernetSettings, pairs: list[tuple[int, int]], base: Spec, args: argparse.Namespace,
-                     save: Callable[[], None], val: Dataset, val_samples: int) -> None:
+                     save: Callable[[], None], val: Dataset, val_samples: int, shard: tuple[int, int] | None = None) -> None:
     seeds = [int(s) for s in args.ref_seeds.split(",") if s.strip()]
     jobs = ([("proxy", 0, e, d) for e, d in pairs] + [("reference", 0, e, d) for e, d in pairs]
             + [("reference", s, e, d) for s in seeds for e, d in pairs])
+    if shard is not None:
+        jobs = jobs[shard[0]::shard[1]]
     for kind, seed, e, d in tqdm(jobs, desc="standalone runs", unit="run"):
         key = f"{e}:{d}"
         done = results[kind] if seed == 0 else results.setdefault("reference_seeds", {}).setdefault(str(seed), {})
