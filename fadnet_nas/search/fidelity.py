@@ -75,7 +75,12 @@ class ReferenceNoise:
         - ``truth vs mean``: a noiseless estimate against the mean of the seeds (the ceiling of any estimate);
         - ``run vs run``: one seed's references against another's;
         - ``run vs others' mean``: one seed against the mean of the other seeds.
+
+        With no spread over the specs (the runs differ by noise alone) no ranking is true: every tau is NaN.
         """
+        if self.spread == 0.0:
+            nan = float("nan")
+            return {k: (nan, nan, nan) for k in ("truth vs mean", "run vs run", "run vs others' mean")}
         rng = np.random.default_rng(seed)
         truth = np.asarray(self.truth)
         taus: dict[str, list[float]] = {"truth vs mean": [], "run vs run": [], "run vs others' mean": []}

@@ -55,3 +55,10 @@ def test_reference_noise_needs_several_seeds_of_several_specs():
         reference_noise([[1.0], [2.0], [3.0]])
     with pytest.raises(ValueError, match="specs"):
         reference_noise([[1.0, 1.1], [2.0, 2.1]])
+
+
+def test_reference_noise_without_spread_over_specs_ranks_nothing():
+    # every spec's seeds scatter alike around one value: the fit finds no spec-to-spec variance
+    pure_noise = reference_noise([[1.0, 2.0], [2.0, 1.0], [1.5, 1.4]])
+    assert pure_noise.spread == 0.0 and pure_noise.reliability(2) == 0.0
+    assert all(math.isnan(v) for stats in pure_noise.simulate(draws=5).values() for v in stats)
