@@ -36,6 +36,7 @@ from torch import Tensor, nn
 from ..errors import UsageError
 from ..model import FADNet
 from .fold import inference_copy
+from .kernels import kernel_available, use_thin_convs
 
 BACKENDS = ("eager", "compiled", "onnxruntime")
 PRECISIONS = ("fp32", "bf16")
@@ -143,6 +144,8 @@ class Runner(nn.Module):
             self.inner: nn.Module | None = inner.to(device)
         elif runtime.backend == "compiled":
             folded = inference_copy(model, self.dtype).to(device)
+            if device.type == "cpu" and runtime.precision == "fp32" and kernel_available():
+                use_thin_convs(folded)  # the narrow full-resolution layers and the warp as our own CPU kernels
             # freezing (weights as constants: oneDNN prepacking, fused conv + bias + activation) is set around
             # every call, not passed as torch.compile(options=...): compilation happens at the first call
             # (and at a new input size), and the options dict was measured not to reach it there

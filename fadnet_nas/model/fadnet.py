@@ -39,6 +39,8 @@ class FADNet(nn.Module):
         self.cunet = RBNetC(spec)
         self.dispnetres = RBNetS(spec)
         self.reset_parameters()
+        #: computes ``(warped right view, photometric error)`` in place of the code in :meth:`forward` (None: that code)
+        self.warp_error: nn.Module | None = None
         #: Layout used in eval mode; train mode always runs NCHW (see :meth:`train`).
         self.inference_memory_format = torch.channels_last
         self.memory_format = torch.contiguous_format
@@ -94,13 +96,17 @@ class FADNet(nn.Module):
         # concatenation below is one layout (an NCHW RB-NetS input made its full-resolution
         # layers 6x slower on CPU)
         # at least fp32 whatever the model's precision: CPU grid_sample gives NaN in bfloat16
-        wide = torch.promote_types(right.dtype, torch.float32)
-        warped = warp_right_to_left(right.to(wide), disparity.to(wide)).to(right.dtype)
-        warped = warped.contiguous(memory_format=self.memory_format)
-        error = torch.sqrt(torch.sum((left - warped) ** 2, dim=1, keepdim=True) + 1e-8)
+        if self.warp_error is not None:  # a fused inference kernel (deploy.kernels.WarpError): the same two maps
+            warped, error = self.warp_error(left, right, disparity)
+        else:
+            wide = torch.promote_types(right.dtype, torch.float32)
+            warped = warp_right_to_left(right.to(wide), disparity.to(wide)).to(right.dtype)
+            warped = warped.contiguous(memory_format=self.memory_format)
+            error = torch.sqrt(torch.sum((left - warped) ** 2, dim=1, keepdim=True) + 1e-8)
         fmt = self.memory_format
-        inputs = torch.cat((left, right, warped, in_layout(disparity, fmt), in_layout(error, fmt)), 1)
-        refined = self.dispnetres(inputs, initial)
+        pieces = (left, right, warped, in_layout(disparity, fmt), in_layout(error, fmt))
+        # an inference layer that reads the pieces as one input without making it (deploy.kernels.ThinConv)
+        refined = self.dispnetres(pieces if getattr(self.dispnetres.conv1, "reads_pieces", False) else torch.cat(pieces, 1), initial)
         if self.training:
             return tuple(initial), tuple(refined)
         if return_initial:

@@ -80,7 +80,10 @@ class Decoder(nn.Module):
         for level in range(5, -1, -1):
             up = getattr(self, f"upconv{level}")(features)
             up_pred = getattr(self, f"upflow{level + 1}to{level}")(pred)
-            features = getattr(self, f"iconv{level}")(torch.cat((up, up_pred, skips[level]), 1))
+            iconv = getattr(self, f"iconv{level}")
+            pieces = (up, up_pred, skips[level])
+            # an inference layer that reads the pieces as one input without making it (deploy.kernels.ThinConv)
+            features = iconv(*pieces) if getattr(iconv, "reads_pieces", False) else iconv(torch.cat(pieces, 1))
             pred = getattr(self, f"{self._pred_name}{level}")(features)
             if base is not None:
                 pred = pred + base[level]
@@ -160,11 +163,12 @@ class RBNetS(Decoder):
         _add_encoder(self, spec, encoder_layout(1, 6), 3 * spec.input_channels + 2)
         self._add_decoder(spec, spec.input_channels, "pred_res")
 
-    def forward(self, inputs: Tensor, base: list[Tensor]) -> list[Tensor]:
-        skips = [inputs[:, : self.image_channels]]
+    def forward(self, inputs: Tensor | tuple[Tensor, ...], base: list[Tensor]) -> list[Tensor]:
+        """``inputs``: cat(left, right, warped right, disparity, error), or those five for a ``conv1`` that reads pieces."""
+        skips = [inputs[0] if isinstance(inputs, tuple) else inputs[:, : self.image_channels]]
         x = inputs
         for name in self.block_names:
-            x = getattr(self, name)(x)
+            x = getattr(self, name)(*x) if isinstance(x, tuple) else getattr(self, name)(x)
             if name in ("conv1", "conv2") or (name.endswith("_1") and len(skips) <= 5):
                 skips.append(x)
         return [disparity_relu(p, self.training) for p in self.decode(x, skips, tuple(base))]

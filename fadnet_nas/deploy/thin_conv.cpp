@@ -1,0 +1,257 @@
+// Stride-1 convolutions with few output channels, vectorised over the image width.
+//
+// oneDNN vectorises a convolution over its output channels (16 fp32 lanes with AVX-512), so a
+// layer with 1 or 8 outputs at full resolution leaves most of every vector empty. Here each
+// vector holds 16 neighbouring output pixels of one output channel instead: the input rows the
+// kernel window needs are copied once into a planar, zero-padded ring of rows (one per thread),
+// and every (row, column, input channel) tap is one unaligned load and one multiply-add per
+// output channel. The input may be several tensors read as if concatenated along the channels
+// (the decoder's cat(upconv, upflow, skip) is never written out), each with any strides.
+//
+// Built at run time by fadnet_nas.deploy.kernels with the host's C++ compiler (-O3 -march=native
+// -fopenmp, the flags Inductor's own CPU kernels use); vectors are GCC vector extensions, so the
+// compiler picks the instruction set. Threads: OpenMP, the libgomp torch has already loaded.
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <omp.h>
+
+namespace {
+
+typedef float v16 __attribute__((vector_size(64)));
+typedef float v16u __attribute__((vector_size(64), aligned(4)));
+
+inline v16 load(const float* p) { return *(const v16u*)p; }
+inline v16 splat(float s) { return v16{} + s; }
+
+struct Piece {           // element (b, c, y, x) is data[b*sb + c*sc + y*sy + x*sx]
+  const float* data;
+  int64_t sb, sc, sy, sx;
+  int32_t channels;
+};
+
+constexpr int LANES = 16;
+constexpr int BIG = 8;  // output channels per block (cout > 8 is split into blocks of 8 and a remainder)
+
+// Where the taps of one output row are: rows[dy] is the ring row of input row s*y + dy - pad;
+// within it, channel ci starts at ci * cs and tap dx of output column x is at x + col[dx].
+// Stride 1 keeps each channel as one zero-padded row (col[dx] = dx); stride 2 keeps its even and
+// odd padded columns as two half rows, so that 16 neighbouring outputs still read 16 neighbouring floats.
+struct Taps {
+  const float* rows[16];
+  int64_t col[16];
+  int64_t cs;
+  int k, cin;
+};
+
+// One block of COB output channels over XT vectors of 16 pixels starting at output column x0. `w`
+// is the block's packed weight: for every tap (dy, dx, ci) its COB output channels side by side.
+template <int COB, int XT>
+void block(const Taps& t, int x0, const float* w, const float* bias, int act, float slope, int64_t osc, int64_t osx,
+           float* orow, int width) {
+  v16 acc[XT][COB];
+  for (int co = 0; co < COB; ++co)
+    for (int u = 0; u < XT; ++u) acc[u][co] = splat(bias ? bias[co] : 0.f);
+  for (int dy = 0; dy < t.k; ++dy)
+    for (int dx = 0; dx < t.k; ++dx) {
+      const float* src = t.rows[dy] + t.col[dx] + x0;
+      for (int ci = 0; ci < t.cin; ++ci, w += COB, src += t.cs) {
+        v16 v[XT];
+        for (int u = 0; u < XT; ++u) v[u] = load(src + LANES * u);
+        for (int co = 0; co < COB; ++co) {
+          const float s = w[co];
+          for (int u = 0; u < XT; ++u) acc[u][co] += v[u] * s;
+        }
+      }
+    }
+  for (int u = 0; u < XT; ++u) {
+    const int base = x0 + LANES * u;
+    const int n = std::min(LANES, width - base);
+    if (n <= 0) break;
+    for (int co = 0; co < COB; ++co) {
+      v16 a = acc[u][co];
+      if (act == 1) a = a > 0 ? a : v16{};
+      else if (act == 2) a = a > 0 ? a : a * slope;
+      float* o = orow + co * osc + (int64_t)base * osx;
+      if (osx == 1 && n == LANES) *(v16u*)o = a;
+      else
+        for (int l = 0; l < n; ++l) o[l * osx] = a[l];
+    }
+  }
+}
+
+// Output-channel blocks: BIG channels each and the remainder.
+struct Blocking {
+  int co[8], size[8], count;
+};
+
+Blocking blocking(int cout) {
+  Blocking b{};
+  int co = 0;
+  for (; co + BIG <= cout; co += BIG) b.co[b.count] = co, b.size[b.count++] = BIG;
+  if (co < cout) b.co[b.count] = co, b.size[b.count++] = cout - co;
+  return b;
+}
+
+// The whole output row, block after block (more pixels per block the fewer channels it has).
+// `packed` holds each block's weights one after another.
+void row_all(const Taps& t, const float* packed, const float* bias, int act, float slope, int cout, int64_t osc, int64_t osx,
+             float* orow, int width) {
+  const Blocking bl = blocking(cout);
+  for (int i = 0; i < bl.count; ++i) {
+    const int co = bl.co[i];
+    const float* w = packed + (int64_t)co * t.k * t.k * t.cin;
+    const float* bb = bias ? bias + co : nullptr;
+    float* o = orow + co * osc;
+#define FADNET_BLOCK(C, X) \
+  case C: for (int x0 = 0; x0 < width; x0 += LANES * X) block<C, X>(t, x0, w, bb, act, slope, osc, osx, o, width); break;
+    switch (bl.size[i]) {
+      FADNET_BLOCK(1, 6) FADNET_BLOCK(2, 6) FADNET_BLOCK(3, 6) FADNET_BLOCK(4, 5) FADNET_BLOCK(5, 4) FADNET_BLOCK(6, 3)
+      FADNET_BLOCK(7, 3) FADNET_BLOCK(8, 3)
+      default: break;
+    }
+#undef FADNET_BLOCK
+  }
+}
+
+// Copies input row y of image b (all pieces, channel after channel, `cs` floats apart) into `dst`,
+// zero-padded by `pad` columns; with stride 2 the padded row's even columns, then (at `half`) its odd ones.
+void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int width, int pad, int stride, int64_t cs,
+              int64_t half, float* dst, int cin) {
+  std::memset(dst, 0, sizeof(float) * cs * cin);
+  if (y < 0 || y >= height) return;
+  int c0 = 0;
+  for (int i = 0; i < npieces; ++i) {
+    const Piece& p = pieces[i];
+    const float* src = p.data + b * p.sb + y * p.sy;
+    for (int c = 0; c < p.channels; ++c) {  // per channel: the compiler gathers the interleaved case
+      const float* sc = src + c * p.sc;
+      float* d = dst + (int64_t)(c0 + c) * cs;
+      if (stride == 1) {
+        if (p.sx == 1) std::memcpy(d + pad, sc, sizeof(float) * width);
+        else
+          for (int x = 0; x < width; ++x) d[pad + x] = sc[x * p.sx];
+      } else {
+        for (int x = 0; x < width; ++x) {
+          const int j = x + pad;
+          d[(j & 1) * half + (j >> 1)] = sc[x * p.sx];
+        }
+      }
+    }
+    c0 += p.channels;
+  }
+}
+
+}  // namespace
+
+extern "C" {
+
+// out: a contiguous (B, cout, Ho, Wo) tensor if `planar`, else a channels-last one, i.e. (B, Ho, Wo, cout) in
+// memory; Ho = (H + 2*(k/2) - k) / stride + 1, likewise Wo. weight: (cout, k, k, cin) contiguous; bias: cout floats
+// or null. act: 0 none, 1 relu, 2 leaky. Returns 0, or 1 for arguments it does not take (the caller falls back
+// to the library convolution).
+int fadnet_thin_conv(const Piece* pieces, int npieces, int batch, int height, int width, int k, int stride, const float* weight,
+                     const float* bias, int cout, int act, float slope, float* out, int planar, int nthreads) {
+  if (k < 1 || k > 15 || k % 2 == 0 || (stride != 1 && stride != 2) || cout < 1 || cout > 64 || npieces < 1) return 1;
+  int cin = 0;
+  for (int i = 0; i < npieces; ++i) cin += pieces[i].channels;
+  const int pad = k / 2;
+  const int oh = (height + 2 * pad - k) / stride + 1, ow = (width + 2 * pad - k) / stride + 1;
+  // where channel c of output pixel (b, y, x) goes: out[b*image + y*orow + x*osx + c*osc]
+  const int64_t image = (int64_t)oh * ow * cout;
+  const int64_t osc = planar ? (int64_t)oh * ow : 1, osx = planar ? 1 : cout, orow = (int64_t)ow * osx;
+  const int64_t slack = LANES * 6 + LANES;  // the widest block's overrun past the row
+  const int64_t half = (width + 2 * pad + 1) / 2 + slack;
+  const int64_t cs = stride == 1 ? width + 2 * pad + slack : 2 * half;
+  const int total = batch * oh;
+  // weight (cout, k, k, cin) -> per block: (k, k, cin, block size)
+  float* packed = new float[(size_t)cout * k * k * cin];
+  const Blocking bl = blocking(cout);
+  for (int i = 0; i < bl.count; ++i)
+    for (int tap = 0; tap < k * k * cin; ++tap)
+      for (int c = 0; c < bl.size[i]; ++c)
+        packed[(int64_t)bl.co[i] * k * k * cin + (int64_t)tap * bl.size[i] + c] = weight[(int64_t)(bl.co[i] + c) * k * k * cin + tap];
+#pragma omp parallel num_threads(std::max(1, nthreads))
+  {
+    const int nt = omp_get_num_threads(), th = omp_get_thread_num();
+    const int per = (total + nt - 1) / nt;
+    const int r0 = std::min(total, th * per), r1 = std::min(total, r0 + per);
+    float* ring = new float[(size_t)k * cin * cs];
+    int64_t held[16];  // which input row each ring slot holds
+    for (int s = 0; s < k; ++s) held[s] = INT64_MIN;
+    Taps t;
+    t.k = k, t.cin = cin, t.cs = cs;
+    for (int dx = 0; dx < k; ++dx) t.col[dx] = stride == 1 ? dx : (dx & 1) * half + (dx >> 1);
+    for (int r = r0; r < r1; ++r) {
+      const int b = r / oh, y = r % oh;
+      for (int dy = 0; dy < k; ++dy) {
+        const int yy = y * stride + dy - pad;
+        const int slot = ((yy % k) + k) % k;
+        const int64_t key = (int64_t)b * (height + 2 * k) + yy + k;
+        float* dst = ring + (size_t)slot * cin * cs;
+        if (held[slot] != key) {
+          fill_row(pieces, npieces, b, yy, height, width, pad, stride, cs, half, dst, cin);
+          held[slot] = key;
+        }
+        t.rows[dy] = dst;
+      }
+      row_all(t, packed, bias, act, slope, cout, osc, osx, out + b * image + y * orow, ow);
+    }
+    delete[] ring;
+  }
+  delete[] packed;
+  return 0;
+}
+
+}  // extern "C"
+
+extern "C" {
+
+// RB-NetS's inputs from RB-NetC's disparity: the right view warped to the left one (bilinear, zero
+// padding, as F.grid_sample with align_corners=False on the released grid x' = (x - d) * 2/(W-1) - 1,
+// y' = y * 2/(H-1) - 1) and the photometric error sqrt(sum_c (left - warped)^2 + 1e-8).
+// left/right: (B, C, H, W) with strides (sb, sc, sy, sx); disparity: one channel, strides (db, dy, dx).
+// warped: (B, C, H, W) contiguous; error: (B, 1, H, W) contiguous.
+void fadnet_warp_error(const float* left, const int64_t* ls, const float* right, const int64_t* rs, const float* disparity,
+                       const int64_t* ds, int batch, int channels, int height, int width, float* warped, float* error,
+                       int nthreads) {
+  const float gx_scale = 2.0f / (float)std::max(width - 1, 1), gy_scale = 2.0f / (float)std::max(height - 1, 1);
+  const int64_t plane = (int64_t)height * width;
+#pragma omp parallel for num_threads(std::max(1, nthreads)) schedule(static)
+  for (int r = 0; r < batch * height; ++r) {
+    const int b = r / height, y = r % height;
+    // unnormalised as PyTorch's CPU grid_sample does it: g * size/2 + (size - 1)/2
+    const float gy = (float)y * gy_scale - 1.0f;
+    const float iy = gy * (0.5f * height) + 0.5f * (height - 1);
+    const float fy0 = std::floor(iy);
+    const int y0 = (int)fy0, y1 = y0 + 1;
+    const float wy1 = iy - fy0, wy0 = 1.0f - wy1;
+    const bool in0 = y0 >= 0 && y0 < height, in1 = y1 >= 0 && y1 < height;
+    const float* drow = disparity + b * ds[0] + y * ds[1];
+    float* erow = error + b * plane + (int64_t)y * width;
+    for (int x = 0; x < width; ++x) {
+      const float gx = ((float)x - drow[x * ds[2]]) * gx_scale - 1.0f;
+      const float ix = gx * (0.5f * width) + 0.5f * (width - 1);
+      const float fx0 = std::floor(ix);
+      const int x0 = (int)fx0, x1 = x0 + 1;
+      const float wx1 = ix - fx0, wx0 = 1.0f - wx1;
+      const bool ix0 = x0 >= 0 && x0 < width, ix1 = x1 >= 0 && x1 < width;
+      float sum = 0.f;
+      for (int c = 0; c < channels; ++c) {
+        const float* src = right + b * rs[0] + c * rs[1];
+        float v = 0.f;  // in grid_sample's order: nw, ne, sw, se
+        if (in0 && ix0) v += src[y0 * rs[2] + x0 * rs[3]] * (wx0 * wy0);
+        if (in0 && ix1) v += src[y0 * rs[2] + x1 * rs[3]] * (wx1 * wy0);
+        if (in1 && ix0) v += src[y1 * rs[2] + x0 * rs[3]] * (wx0 * wy1);
+        if (in1 && ix1) v += src[y1 * rs[2] + x1 * rs[3]] * (wx1 * wy1);
+        warped[(b * channels + c) * plane + (int64_t)y * width + x] = v;
+        const float diff = left[b * ls[0] + c * ls[1] + y * ls[2] + x * ls[3]] - v;
+        sum += diff * diff;
+      }
+      erow[x] = std::sqrt(sum + 1e-8f);
+    }
+  }
+}
+
+}  // extern "C"
