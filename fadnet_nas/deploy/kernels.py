@@ -40,6 +40,8 @@ ACTIVATIONS = {"none": 0, "relu": 1, "leaky_relu": 2}
 MAX_OUT_CHANNELS = 16
 #: the same for RB-NetS's 7x7 stride-2 input layer: at 16 outputs oneDNN was 2x faster than the kernel
 STRIDED_MAX_OUT_CHANNELS = 8
+#: and for the decoders' 4x4 stride-2 transposed convolutions (16 outputs: oneDNN 17 ms, the kernel 19 ms here)
+DECONV_MAX_OUT_CHANNELS = 8
 
 
 class _Piece(ctypes.Structure):
@@ -112,6 +114,10 @@ def library() -> ctypes.CDLL | None:
                 lib.fadnet_thin_conv.argtypes = [ctypes.POINTER(_Piece), ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
                                                  ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int,
                                                  ctypes.c_float, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+                lib.fadnet_thin_deconv.restype = ctypes.c_int
+                lib.fadnet_thin_deconv.argtypes = [ctypes.POINTER(_Piece), ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                                                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_void_p,
+                                                   ctypes.c_int]
                 lib.fadnet_warp_error.restype = None
                 lib.fadnet_warp_error.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                                                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
@@ -187,6 +193,60 @@ def _thin_conv_fake(pieces: list[Tensor], weight: Tensor, bias: Tensor | None, s
     return _empty(pieces[0], batch, weight.shape[0], _out_size(height, k, stride), _out_size(width, k, stride), planar)
 
 
+def _activate(out: Tensor, act: int, slope: float) -> Tensor:
+    if act == 1:
+        return F.relu(out)
+    return F.leaky_relu(out, slope) if act == 2 else out
+
+
+@torch.library.custom_op("fadnet_nas::thin_deconv", mutates_args=())
+def thin_deconv(pieces: list[Tensor], weight: Tensor, act: int, slope: float) -> Tensor:
+    """``act(conv_transpose2d(cat(pieces, 1), weight, stride 2, padding 1))`` for a 4x4 ``weight`` (in, out, 4, 4):
+    FADNet's ``upconv`` and ``upflow`` layers. Float32, contiguous."""
+    lib = library()
+    batch, _, height, width = pieces[0].shape
+    cout = weight.shape[1]
+    usable = lib is not None and weight.device.type == "cpu" and all(
+        p.device.type == "cpu" and p.dtype == torch.float32 and p.shape[0] == batch and p.shape[2:] == (height, width) for p in pieces)
+    if usable:
+        out = pieces[0].new_empty((batch, cout, 2 * height, 2 * width), dtype=torch.float32)
+        table = (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
+        weight = weight.contiguous()
+        if lib.fadnet_thin_deconv(table, len(pieces), batch, height, width, weight.data_ptr(), cout, act, slope, out.data_ptr(),
+                                  torch.get_num_threads()) == 0:
+            return out
+    x = torch.cat([p.float() for p in pieces], 1) if len(pieces) > 1 else pieces[0].float()
+    return _activate(F.conv_transpose2d(x, weight, None, 2, 1), act, slope).contiguous()
+
+
+@thin_deconv.register_fake
+def _thin_deconv_fake(pieces: list[Tensor], weight: Tensor, act: int, slope: float) -> Tensor:
+    batch, _, height, width = pieces[0].shape
+    return pieces[0].new_empty((batch, weight.shape[1], 2 * height, 2 * width), dtype=torch.float32)
+
+
+class ThinDeconv(nn.Module):
+    """An inference-only ``ConvTranspose2d(k=4, stride=2, padding=1, no bias)`` (+ activation) run by :func:`thin_deconv`."""
+
+    def __init__(self, deconv: nn.ConvTranspose2d, activation: str = "none", slope: float = 0.1) -> None:
+        super().__init__()
+        if not thin_deconvertible(deconv):
+            raise ValueError(f"not a bias-free 4x4 stride-2 padding-1 ConvTranspose2d: {deconv}")
+        self.register_buffer("weight", deconv.weight.detach().contiguous().float())
+        self.act = ACTIVATIONS[activation]
+        self.slope = float(slope)
+
+    def forward(self, *pieces: Tensor) -> Tensor:
+        return torch.ops.fadnet_nas.thin_deconv(list(pieces), self.weight, self.act, self.slope)
+
+
+def thin_deconvertible(deconv: nn.Module) -> bool:
+    """Whether ``deconv`` is the decoders' 4x4, stride-2, padding-1 transposed convolution without bias."""
+    return (type(deconv) is nn.ConvTranspose2d and deconv.kernel_size == (4, 4) and deconv.stride == (2, 2)
+            and deconv.padding == (1, 1) and deconv.output_padding == (0, 0) and deconv.dilation == (1, 1)
+            and deconv.groups == 1 and deconv.bias is None)
+
+
 def _strides(t: Tensor) -> ctypes.Array:
     return (ctypes.c_int64 * t.dim())(*t.stride())
 
@@ -255,6 +315,59 @@ class ThinConv(nn.Module):
         return torch.ops.fadnet_nas.thin_conv(list(pieces), self.weight, self.bias, self.stride, self.act, self.slope, self.planar)
 
 
+class ComposedHead(nn.Module):
+    """A decoder's level-0 ``pred0(iconv0(cat(pieces)))`` as one 5x5 convolution, exact at the border too.
+
+    ``iconv0`` (3x3, with bias) and the prediction layer (3x3, no bias) have no activation between
+    them, so away from the image border they compose into one 5x5 convolution from the pieces to
+    the disparity: for FADNet-S 300 multiply-adds a pixel instead of 936, and the 8-channel
+    full-resolution map between them is never written. On the one-pixel border ring the
+    intermediate map's zero padding makes the composition differ; those rows and columns are
+    computed the two-layer way from three-pixel strips. Outputs the planar one-channel map.
+    """
+
+    reads_pieces = True
+
+    def __init__(self, iconv: nn.Conv2d, pred: nn.Conv2d) -> None:
+        super().__init__()
+        self.iconv = ThinConv.from_conv(iconv, planar=True)
+        self.pred = ThinConv.from_conv(pred)
+        # the same two layers on transposed images (for the left and right columns): kernels transposed
+        self.iconv_t = ThinConv(iconv.weight.transpose(2, 3), iconv.bias, planar=True)
+        self.pred_t = ThinConv(pred.weight.transpose(2, 3), None)
+        w1, w2 = iconv.weight.detach().double(), pred.weight.detach().double()  # (mid, in, 3, 3), (1, mid, 3, 3)
+        composed = w1.new_zeros(1, w1.shape[1], 5, 5)
+        for qy in range(3):
+            for qx in range(3):
+                composed[:, :, qy:qy + 3, qx:qx + 3] += torch.einsum("m,mikl->ikl", w2[0, :, qy, qx], w1)[None]
+        bias = (w2[0].sum((1, 2)) * iconv.bias.detach().double()).sum().reshape(1) if iconv.bias is not None else None
+        self.composed = ThinConv(composed.float(), bias.float() if bias is not None else None)
+
+    @staticmethod
+    def beneficial(iconv: nn.Conv2d, pred: nn.Conv2d) -> bool:
+        """Whether the 5x5 composition takes fewer multiply-adds than the two layers."""
+        two = iconv.in_channels * iconv.out_channels * 9 + pred.in_channels * 9
+        return iconv.kernel_size == (3, 3) and pred.kernel_size == (3, 3) and pred.out_channels == 1 and iconv.in_channels * 25 < two
+
+    def forward(self, *pieces: Tensor) -> Tensor:
+        batch, _, height, width = pieces[0].shape
+        if height < 4 or width < 4:
+            return self.pred(self.iconv(*pieces))
+        inner = self.composed(*pieces)
+        # the border rows, and the border columns as rows of the transposed image, the two-layer way from
+        # three-pixel strips (top and bottom in one batch, left and right in another); of the intermediate
+        # map only the rows next to the image edge are right, and only they are used
+        rows = [torch.cat((p[:, :, :3], p[:, :, -3:]), 0) for p in pieces]
+        cols = [torch.cat((p[:, :, :, :3], p[:, :, :, -3:]), 0).transpose(2, 3) for p in pieces]
+        mid_rows, mid_cols = self.iconv(*rows), self.iconv_t(*cols)
+        out_rows = self.pred(torch.cat((mid_rows[:batch, :, :2], mid_rows[batch:, :, 1:]), 0))
+        out_cols = self.pred_t(torch.cat((mid_cols[:batch, :, :2], mid_cols[batch:, :, 1:]), 0))
+        top, bottom = out_rows[:batch, :, :1], out_rows[batch:, :, 1:]
+        left, right = out_cols[:batch, :, :1].transpose(2, 3), out_cols[batch:, :, 1:].transpose(2, 3)
+        middle = torch.cat((left[:, :, 1:-1], inner[:, :, 1:-1, 1:-1], right[:, :, 1:-1]), 3)
+        return torch.cat((top, middle, bottom), 2)
+
+
 def thin_convertible(conv: nn.Module) -> bool:
     """Whether ``conv`` is a plain Conv2d the kernel computes: stride 1 or 2, no dilation or groups, padding k // 2."""
     if type(conv) is not nn.Conv2d:
@@ -274,6 +387,12 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
     """
     replaced = 0
     for decoder in (folded.cunet, folded.dispnetres):
+        iconv, pred_name = decoder.iconv0, f"{decoder._pred_name}0"
+        pred = getattr(decoder, pred_name)
+        if thin_convertible(iconv) and thin_convertible(pred) and ComposedHead.beneficial(iconv, pred):
+            decoder.iconv0 = ComposedHead(iconv, pred)
+            setattr(decoder, pred_name, nn.Identity())
+            replaced += 2
         for level in range(max_level + 1):
             iconv = getattr(decoder, f"iconv{level}")
             if thin_convertible(iconv) and iconv.out_channels <= max_out_channels:
@@ -285,6 +404,16 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
             if thin_convertible(getattr(decoder, name)):
                 setattr(decoder, name, ThinConv.from_conv(getattr(decoder, name)))
                 replaced += 1
+            if getattr(getattr(decoder, f"iconv{level}"), "reads_pieces", False):
+                # the layers that feed an iconv of ours: their planar outputs are what it reads fastest
+                upconv = getattr(decoder, f"upconv{level}")  # Sequential(ConvTranspose2d, LeakyReLU)
+                if thin_deconvertible(upconv[0]) and upconv[0].out_channels <= DECONV_MAX_OUT_CHANNELS:
+                    setattr(decoder, f"upconv{level}", ThinDeconv(upconv[0], "leaky_relu", upconv[1].negative_slope))
+                    replaced += 1
+                upflow = f"upflow{level + 1}to{level}"
+                if thin_deconvertible(getattr(decoder, upflow)):
+                    setattr(decoder, upflow, ThinDeconv(getattr(decoder, upflow)))
+                    replaced += 1
     conv1 = folded.dispnetres.conv1  # Sequential(Conv2d 7x7 stride 2, LeakyReLU) on RB-NetS's five inputs
     if thin_convertible(conv1[0]) and conv1[0].out_channels <= STRIDED_MAX_OUT_CHANNELS:
         thin = ThinConv.from_conv(conv1[0], "leaky_relu", conv1[1].negative_slope)
@@ -292,4 +421,7 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
         folded.dispnetres.conv1 = thin
         replaced += 1
     folded.warp_error = WarpError()
+    # the correlation as standard operators, which Inductor fuses into one loop (1 ms less on FADNet-S than the
+    # custom operator's Python loop over displacements)
+    folded.cunet.standard_ops = True
     return replaced + 1

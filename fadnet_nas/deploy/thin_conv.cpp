@@ -143,9 +143,110 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
   }
 }
 
+// ConvTranspose2d(k=4, stride 2, padding 1), one output row of parity py: output column 2i + px reads input
+// columns i (kx 1) and i - 1 (kx 3) for px = 0, i + 1 (kx 0) and i (kx 2) for px = 1, from the two input
+// rows rows[0], rows[1]; `w` holds, per (row, ci), the four (kx) weights of each of the COB outputs.
+// Writes COB planar output rows (channel stride osc), the two column phases interleaved.
+template <int COB>
+void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const float* w, int act, float slope,
+                  int64_t osc, float* orow, int owidth) {
+  v16 even[COB], odd[COB];
+  for (int co = 0; co < COB; ++co) even[co] = v16{}, odd[co] = v16{};
+  for (int r = 0; r < 2; ++r) {
+    const float* src = rows[r] + 1 + i0;  // the ring rows are padded by one column
+    for (int ci = 0; ci < cin; ++ci, src += cs, w += 4 * COB) {
+      const v16 left = load(src - 1), mid = load(src), right = load(src + 1);
+      for (int co = 0; co < COB; ++co) {
+        even[co] += mid * w[co] + left * w[COB + co];
+        odd[co] += right * w[2 * COB + co] + mid * w[3 * COB + co];
+      }
+    }
+  }
+  typedef int v16i __attribute__((vector_size(64)));
+  const v16i lo = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
+  const v16i hi = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+  const int base = 2 * i0, n = std::min(2 * LANES, owidth - base);
+  for (int co = 0; co < COB; ++co) {
+    v16 a = __builtin_shuffle(even[co], odd[co], lo), b = __builtin_shuffle(even[co], odd[co], hi);
+    if (act == 2) a = a > 0 ? a : a * slope, b = b > 0 ? b : b * slope;
+    else if (act == 1) a = a > 0 ? a : v16{}, b = b > 0 ? b : v16{};
+    float* o = orow + co * osc + base;
+    if (n == 2 * LANES) *(v16u*)o = a, *(v16u*)(o + LANES) = b;
+    else
+      for (int l = 0; l < n; ++l) o[l] = l < LANES ? a[l] : b[l - LANES];
+  }
+}
+
 }  // namespace
 
 extern "C" {
+
+// ConvTranspose2d(cin, cout, 4, stride 2, padding 1, no bias) then an activation (0 none, 1 relu, 2 leaky),
+// FADNet's upconv and upflow layers: (B, cin, H, W) pieces -> a contiguous (B, cout, 2H, 2W) `out`.
+// weight: the layer's own (cin, cout, 4, 4), contiguous. Returns 0, or 1 for arguments it does not take.
+int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, int width, const float* weight, int cout,
+                       int act, float slope, float* out, int nthreads) {
+  if (cout < 1 || cout > 64 || npieces < 1) return 1;
+  int cin = 0;
+  for (int i = 0; i < npieces; ++i) cin += pieces[i].channels;
+  const int oh = 2 * height, ow = 2 * width;
+  const int64_t slack = 2 * LANES, cs = width + 2 + slack, osc = (int64_t)oh * ow;
+  // packed[py][block][r][ci][kx choice][co]: kx choices 1, 3 (even columns), 0, 2 (odd); input row r = 0 is the
+  // upper one: for py = 0 rows y/2 - 1 (ky 3) and y/2 (ky 1), for py = 1 rows (y-1)/2 (ky 2) and (y+1)/2 (ky 0)
+  const Blocking bl = blocking(cout);
+  const int ky_of[2][2] = {{3, 1}, {2, 0}}, kx_of[4] = {1, 3, 0, 2};
+  const int64_t per_parity = (int64_t)cout * 2 * cin * 4;
+  float* packed = new float[(size_t)2 * per_parity];
+  for (int py = 0; py < 2; ++py)
+    for (int i = 0; i < bl.count; ++i) {
+      float* dst = packed + py * per_parity + (int64_t)bl.co[i] * 2 * cin * 4;
+      for (int r = 0; r < 2; ++r)
+        for (int ci = 0; ci < cin; ++ci)
+          for (int q = 0; q < 4; ++q)
+            for (int c = 0; c < bl.size[i]; ++c)
+              *dst++ = weight[(((int64_t)ci * cout + bl.co[i] + c) * 4 + ky_of[py][r]) * 4 + kx_of[q]];
+    }
+  const int total = batch * oh;
+#pragma omp parallel num_threads(std::max(1, nthreads))
+  {
+    const int nt = omp_get_num_threads(), th = omp_get_thread_num();
+    const int per = (total + nt - 1) / nt;
+    const int r0 = std::min(total, th * per), r1 = std::min(total, r0 + per);
+    float* ring = new float[(size_t)3 * cin * cs];
+    int64_t held[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
+    for (int r = r0; r < r1; ++r) {
+      const int b = r / oh, y = r % oh, py = y & 1;
+      const int upper = py == 0 ? y / 2 - 1 : (y - 1) / 2;
+      const float* rows[2];
+      for (int q = 0; q < 2; ++q) {
+        const int yy = upper + q;
+        const int slot = ((yy % 3) + 3) % 3;
+        const int64_t key = (int64_t)b * (height + 6) + yy + 3;
+        float* dst = ring + (size_t)slot * cin * cs;
+        if (held[slot] != key) {
+          fill_row(pieces, npieces, b, yy, height, width, 1, 1, cs, 0, dst, cin);
+          held[slot] = key;
+        }
+        rows[q] = dst;
+      }
+      float* orow = out + (int64_t)b * cout * osc + (int64_t)y * ow;
+      for (int i = 0; i < bl.count; ++i) {
+        const float* w = packed + py * per_parity + (int64_t)bl.co[i] * 2 * cin * 4;
+        float* o = orow + bl.co[i] * osc;
+        for (int i0 = 0; i0 < width; i0 += LANES) switch (bl.size[i]) {
+#define FADNET_DECONV(C) case C: deconv_block<C>(rows, cin, cs, i0, w, act, slope, osc, o, ow); break;
+            FADNET_DECONV(1) FADNET_DECONV(2) FADNET_DECONV(3) FADNET_DECONV(4) FADNET_DECONV(5) FADNET_DECONV(6)
+            FADNET_DECONV(7) FADNET_DECONV(8)
+#undef FADNET_DECONV
+            default: break;
+          }
+      }
+    }
+    delete[] ring;
+  }
+  delete[] packed;
+  return 0;
+}
 
 // out: a contiguous (B, cout, Ho, Wo) tensor if `planar`, else a channels-last one, i.e. (B, Ho, Wo, cout) in
 // memory; Ho = (H + 2*(k/2) - k) / stride + 1, likewise Wo. weight: (cout, k, k, cin) contiguous; bias: cout floats
