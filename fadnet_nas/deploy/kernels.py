@@ -420,6 +420,11 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
         thin.reads_pieces = True
         folded.dispnetres.conv1 = thin
         replaced += 1
+    first = folded.extract_network.conv1  # Sequential(Conv2d 7x7 stride 2, LeakyReLU) on each view
+    if thin_convertible(first[0]) and first[0].out_channels <= STRIDED_MAX_OUT_CHANNELS:
+        folded.extract_network.conv1 = ThinConv.from_conv(first[0], "leaky_relu", first[1].negative_slope)
+        replaced += 1
+    # also keeps the views in the layout they come in (NCHW), which these kernels read fastest
     folded.warp_error = WarpError()
     # the correlation as standard operators, which Inductor fuses into one loop (1 ms less on FADNet-S than the
     # custom operator's Python loop over displacements)

@@ -115,12 +115,22 @@ void row_all(const Taps& t, const float* packed, const float* bias, int act, flo
   }
 }
 
-// Copies input row y of image b (all pieces, channel after channel, `cs` floats apart) into `dst`,
-// zero-padded by `pad` columns; with stride 2 the padded row's even columns, then (at `half`) its odd ones.
+// Copies input row y of image b (all pieces, channel after channel, `cs` floats apart) into `dst`, at
+// columns [pad, pad + width); with stride 2 the padded row's even columns, then (at `half`) its odd ones.
+// Only the image's columns are written: the ring is zeroed once (new_ring), so padding and slack stay 0.
 void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int width, int pad, int stride, int64_t cs,
               int64_t half, float* dst, int cin) {
-  std::memset(dst, 0, sizeof(float) * cs * cin);
-  if (y < 0 || y >= height) return;
+  if (y < 0 || y >= height) {
+    for (int c = 0; c < cin; ++c) {
+      float* d = dst + (int64_t)c * cs;
+      if (stride == 1) std::memset(d + pad, 0, sizeof(float) * width);
+      else std::memset(d, 0, sizeof(float) * cs);
+    }
+    return;
+  }
+  typedef int v16i __attribute__((vector_size(64)));
+  const v16i evens = {0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30};
+  const v16i odds = {1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31};
   int c0 = 0;
   for (int i = 0; i < npieces; ++i) {
     const Piece& p = pieces[i];
@@ -132,15 +142,34 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
         if (p.sx == 1) std::memcpy(d + pad, sc, sizeof(float) * width);
         else
           for (int x = 0; x < width; ++x) d[pad + x] = sc[x * p.sx];
-      } else {
-        for (int x = 0; x < width; ++x) {
-          const int j = x + pad;
-          d[(j & 1) * half + (j >> 1)] = sc[x * p.sx];
+        continue;
+      }
+      int x = 0;
+      if (p.sx == 1) {  // a planar row: split 32 columns at a time into their even and odd halves
+        // padded column j = x + pad: its parity is that of x + pad
+        float* first = d + (pad & 1) * half + (pad >> 1);        // where column x = 0 goes
+        float* second = d + ((pad + 1) & 1) * half + ((pad + 1) >> 1);  // where column x = 1 goes
+        for (; x + 2 * LANES <= width; x += 2 * LANES) {
+          const v16 a = load(sc + x), bb = load(sc + x + LANES);
+          *(v16u*)(first + x / 2) = __builtin_shuffle(a, bb, evens);
+          *(v16u*)(second + x / 2) = __builtin_shuffle(a, bb, odds);
         }
+      }
+      for (; x < width; ++x) {
+        const int j = x + pad;
+        d[(j & 1) * half + (j >> 1)] = sc[x * p.sx];
       }
     }
     c0 += p.channels;
   }
+}
+
+// A ring of `slots` rows of `cin` channels `cs` floats apart, zeroed.
+float* new_ring(int slots, int cin, int64_t cs) {
+  const size_t n = (size_t)slots * cin * cs;
+  float* ring = new float[n];
+  std::memset(ring, 0, sizeof(float) * n);
+  return ring;
 }
 
 // ConvTranspose2d(k=4, stride 2, padding 1), one output row of parity py: output column 2i + px reads input
@@ -212,7 +241,7 @@ int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, 
     const int nt = omp_get_num_threads(), th = omp_get_thread_num();
     const int per = (total + nt - 1) / nt;
     const int r0 = std::min(total, th * per), r1 = std::min(total, r0 + per);
-    float* ring = new float[(size_t)3 * cin * cs];
+    float* ring = new_ring(3, cin, cs);
     int64_t held[3] = {INT64_MIN, INT64_MIN, INT64_MIN};
     for (int r = r0; r < r1; ++r) {
       const int b = r / oh, y = r % oh, py = y & 1;
@@ -278,7 +307,7 @@ int fadnet_thin_conv(const Piece* pieces, int npieces, int batch, int height, in
     const int nt = omp_get_num_threads(), th = omp_get_thread_num();
     const int per = (total + nt - 1) / nt;
     const int r0 = std::min(total, th * per), r1 = std::min(total, r0 + per);
-    float* ring = new float[(size_t)k * cin * cs];
+    float* ring = new_ring(k, cin, cs);
     int64_t held[16];  // which input row each ring slot holds
     for (int s = 0; s < k; ++s) held[s] = INT64_MIN;
     Taps t;

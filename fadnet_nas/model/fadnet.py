@@ -85,8 +85,9 @@ class FADNet(nn.Module):
 
     def forward(self, left: Tensor, right: Tensor, return_initial: bool = False):  # noqa: ANN201
         level = self.cunet.level
-        left = left.contiguous(memory_format=self.memory_format)
-        right = right.contiguous(memory_format=self.memory_format)
+        if self.warp_error is None:  # the fused kernels (deploy.kernels) read any layout, NCHW inputs fastest
+            left = left.contiguous(memory_format=self.memory_format)
+            right = right.contiguous(memory_format=self.memory_format)
         features_left = self.extract_network(left)
         features_right = self.extract_network(right)
         right_top = features_right[self.extract_network.skip_names[level]]
