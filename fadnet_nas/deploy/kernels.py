@@ -40,8 +40,8 @@ ACTIVATIONS = {"none": 0, "relu": 1, "leaky_relu": 2}
 MAX_OUT_CHANNELS = 16
 #: the same for RB-NetS's 7x7 stride-2 input layer: at 16 outputs oneDNN was 2x faster than the kernel
 STRIDED_MAX_OUT_CHANNELS = 8
-#: and for the decoders' 4x4 stride-2 transposed convolutions (16 outputs: oneDNN 17 ms, the kernel 19 ms here)
-DECONV_MAX_OUT_CHANNELS = 8
+#: and for the decoders' 4x4 stride-2 transposed convolutions
+DECONV_MAX_OUT_CHANNELS = 16
 
 
 class _Piece(ctypes.Structure):

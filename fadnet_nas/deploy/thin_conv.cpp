@@ -83,7 +83,7 @@ void block(const Taps& t, int x0, const float* w, const float* bias, int act, fl
 
 // Output-channel blocks: BIG channels each and the remainder.
 struct Blocking {
-  int co[8], size[8], count;
+  int co[16], size[16], count;
 };
 
 Blocking blocking(int cout) {
@@ -94,24 +94,30 @@ Blocking blocking(int cout) {
   return b;
 }
 
-// The whole output row, block after block (more pixels per block the fewer channels it has).
+// The whole output row: column chunk after column chunk, and in each every block (more pixels per block
+// the fewer channels it has), so that the input columns a chunk reads stay in L1 across its blocks.
 // `packed` holds each block's weights one after another.
+constexpr int CHUNK = LANES * 12;  // a multiple of every block's width below
+
 void row_all(const Taps& t, const float* packed, const float* bias, int act, float slope, int cout, int64_t osc, int64_t osx,
              float* orow, int width) {
   const Blocking bl = blocking(cout);
-  for (int i = 0; i < bl.count; ++i) {
-    const int co = bl.co[i];
-    const float* w = packed + (int64_t)co * t.k * t.k * t.cin;
-    const float* bb = bias ? bias + co : nullptr;
-    float* o = orow + co * osc;
+  for (int c0 = 0; c0 < width; c0 += CHUNK) {
+    const int c1 = std::min(width, c0 + CHUNK);
+    for (int i = 0; i < bl.count; ++i) {
+      const int co = bl.co[i];
+      const float* w = packed + (int64_t)co * t.k * t.k * t.cin;
+      const float* bb = bias ? bias + co : nullptr;
+      float* o = orow + co * osc;
 #define FADNET_BLOCK(C, X) \
-  case C: for (int x0 = 0; x0 < width; x0 += LANES * X) block<C, X>(t, x0, w, bb, act, slope, osc, osx, o, width); break;
-    switch (bl.size[i]) {
-      FADNET_BLOCK(1, 6) FADNET_BLOCK(2, 6) FADNET_BLOCK(3, 6) FADNET_BLOCK(4, 5) FADNET_BLOCK(5, 4) FADNET_BLOCK(6, 3)
-      FADNET_BLOCK(7, 3) FADNET_BLOCK(8, 3)
-      default: break;
-    }
+  case C: for (int x0 = c0; x0 < c1; x0 += LANES * X) block<C, X>(t, x0, w, bb, act, slope, osc, osx, o, width); break;
+      switch (bl.size[i]) {
+        FADNET_BLOCK(1, 6) FADNET_BLOCK(2, 6) FADNET_BLOCK(3, 6) FADNET_BLOCK(4, 4) FADNET_BLOCK(5, 4) FADNET_BLOCK(6, 3)
+        FADNET_BLOCK(7, 3) FADNET_BLOCK(8, 3)
+        default: break;
+      }
 #undef FADNET_BLOCK
+    }
   }
 }
 
@@ -176,34 +182,54 @@ float* new_ring(int slots, int cin, int64_t cs) {
 // columns i (kx 1) and i - 1 (kx 3) for px = 0, i + 1 (kx 0) and i (kx 2) for px = 1, from the two input
 // rows rows[0], rows[1]; `w` holds, per (row, ci), the four (kx) weights of each of the COB outputs.
 // Writes COB planar output rows (channel stride osc), the two column phases interleaved.
-template <int COB>
+template <int COB, int XT>
 void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const float* w, int act, float slope,
                   int64_t osc, float* orow, int owidth) {
-  v16 even[COB], odd[COB];
-  for (int co = 0; co < COB; ++co) even[co] = v16{}, odd[co] = v16{};
+  v16 even[XT][COB], odd[XT][COB];
+  for (int co = 0; co < COB; ++co)
+    for (int u = 0; u < XT; ++u) even[u][co] = v16{}, odd[u][co] = v16{};
   for (int r = 0; r < 2; ++r) {
     const float* src = rows[r] + 1 + i0;  // the ring rows are padded by one column
     for (int ci = 0; ci < cin; ++ci, src += cs, w += 4 * COB) {
-      const v16 left = load(src - 1), mid = load(src), right = load(src + 1);
+      v16 left[XT], mid[XT], right[XT];
+      for (int u = 0; u < XT; ++u)
+        left[u] = load(src + LANES * u - 1), mid[u] = load(src + LANES * u), right[u] = load(src + LANES * u + 1);
       for (int co = 0; co < COB; ++co) {
-        even[co] += mid * w[co] + left * w[COB + co];
-        odd[co] += right * w[2 * COB + co] + mid * w[3 * COB + co];
+        const float w0 = w[co], w1 = w[COB + co], w2 = w[2 * COB + co], w3 = w[3 * COB + co];
+        for (int u = 0; u < XT; ++u) {
+          even[u][co] += mid[u] * w0;  // one multiply-add each (a + b*c + d*e would be a multiply, an fma and an add)
+          even[u][co] += left[u] * w1;
+          odd[u][co] += right[u] * w2;
+          odd[u][co] += mid[u] * w3;
+        }
       }
     }
   }
   typedef int v16i __attribute__((vector_size(64)));
   const v16i lo = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
   const v16i hi = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
-  const int base = 2 * i0, n = std::min(2 * LANES, owidth - base);
-  for (int co = 0; co < COB; ++co) {
-    v16 a = __builtin_shuffle(even[co], odd[co], lo), b = __builtin_shuffle(even[co], odd[co], hi);
-    if (act == 2) a = a > 0 ? a : a * slope, b = b > 0 ? b : b * slope;
-    else if (act == 1) a = a > 0 ? a : v16{}, b = b > 0 ? b : v16{};
-    float* o = orow + co * osc + base;
-    if (n == 2 * LANES) *(v16u*)o = a, *(v16u*)(o + LANES) = b;
-    else
-      for (int l = 0; l < n; ++l) o[l] = l < LANES ? a[l] : b[l - LANES];
+  for (int u = 0; u < XT; ++u) {
+    const int base = 2 * (i0 + LANES * u), n = std::min(2 * LANES, owidth - base);
+    if (n <= 0) break;
+    for (int co = 0; co < COB; ++co) {
+      v16 a = __builtin_shuffle(even[u][co], odd[u][co], lo), b = __builtin_shuffle(even[u][co], odd[u][co], hi);
+      if (act == 2) a = a > 0 ? a : a * slope, b = b > 0 ? b : b * slope;
+      else if (act == 1) a = a > 0 ? a : v16{}, b = b > 0 ? b : v16{};
+      float* o = orow + co * osc + base;
+      if (n == 2 * LANES) *(v16u*)o = a, *(v16u*)(o + LANES) = b;
+      else
+        for (int l = 0; l < n; ++l) o[l] = l < LANES ? a[l] : b[l - LANES];
+    }
   }
+}
+
+// Output-channel blocks of the transposed convolution: 4 channels each (two 16-column vectors a block) and the remainder.
+Blocking deconv_blocking(int cout) {
+  Blocking b{};
+  int co = 0;
+  for (; co + 4 <= cout && b.count < 15; co += 4) b.co[b.count] = co, b.size[b.count++] = 4;
+  if (co < cout) b.co[b.count] = co, b.size[b.count++] = cout - co;
+  return b;
 }
 
 }  // namespace
@@ -220,9 +246,9 @@ int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, 
   for (int i = 0; i < npieces; ++i) cin += pieces[i].channels;
   const int oh = 2 * height, ow = 2 * width;
   const int64_t slack = 2 * LANES, cs = width + 2 + slack, osc = (int64_t)oh * ow;
-  // packed[py][block][r][ci][kx choice][co]: kx choices 1, 3 (even columns), 0, 2 (odd); input row r = 0 is the
+  // packed[py][block][r][ci][kx choice][co] (blocks of deconv_blocking): kx choices 1, 3 (even columns), 0, 2 (odd); input row r = 0 is the
   // upper one: for py = 0 rows y/2 - 1 (ky 3) and y/2 (ky 1), for py = 1 rows (y-1)/2 (ky 2) and (y+1)/2 (ky 0)
-  const Blocking bl = blocking(cout);
+  const Blocking bl = deconv_blocking(cout);
   const int ky_of[2][2] = {{3, 1}, {2, 0}}, kx_of[4] = {1, 3, 0, 2};
   const int64_t per_parity = (int64_t)cout * 2 * cin * 4;
   float* packed = new float[(size_t)2 * per_parity];
@@ -259,16 +285,19 @@ int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, 
         rows[q] = dst;
       }
       float* orow = out + (int64_t)b * cout * osc + (int64_t)y * ow;
-      for (int i = 0; i < bl.count; ++i) {
-        const float* w = packed + py * per_parity + (int64_t)bl.co[i] * 2 * cin * 4;
-        float* o = orow + bl.co[i] * osc;
-        for (int i0 = 0; i0 < width; i0 += LANES) switch (bl.size[i]) {
-#define FADNET_DECONV(C) case C: deconv_block<C>(rows, cin, cs, i0, w, act, slope, osc, o, ow); break;
-            FADNET_DECONV(1) FADNET_DECONV(2) FADNET_DECONV(3) FADNET_DECONV(4) FADNET_DECONV(5) FADNET_DECONV(6)
-            FADNET_DECONV(7) FADNET_DECONV(8)
+      for (int c0 = 0; c0 < width; c0 += CHUNK) {  // input-column chunks, as in row_all
+        const int c1 = std::min(width, c0 + CHUNK);
+        for (int i = 0; i < bl.count; ++i) {
+          const float* w = packed + py * per_parity + (int64_t)bl.co[i] * 2 * cin * 4;
+          float* o = orow + bl.co[i] * osc;
+          switch (bl.size[i]) {
+#define FADNET_DECONV(C, X) \
+  case C: for (int i0 = c0; i0 < c1; i0 += LANES * X) deconv_block<C, X>(rows, cin, cs, i0, w, act, slope, osc, o, ow); break;
+            FADNET_DECONV(1, 4) FADNET_DECONV(2, 3) FADNET_DECONV(3, 2) FADNET_DECONV(4, 2)
 #undef FADNET_DECONV
             default: break;
           }
+        }
       }
     }
     delete[] ring;
