@@ -102,11 +102,8 @@ _ALLOCATOR_TUNED = False
 def tune_cpu_allocator() -> bool:
     """Keep freed activations in glibc's heap instead of returning them to the OS (Linux only).
 
-    Raises ``M_MMAP_THRESHOLD`` to its 32 MiB maximum, sets ``M_MMAP_MAX`` to 0 (no allocation is
-    served by its own ``mmap``, however large: FADNet-M's 16-channel full-resolution maps are 35 MB,
-    above any threshold, and faulting their fresh pages in made its 4x4 full-resolution deconvolution
-    2.8x slower) and ``M_TRIM_THRESHOLD`` to 1 GiB, as the environment variables
-    ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_MMAP_MAX_``/``MALLOC_TRIM_THRESHOLD_`` would. Idempotent;
+    Raises ``M_MMAP_THRESHOLD`` to its 32 MiB maximum and ``M_TRIM_THRESHOLD`` to 1 GiB, as the
+    environment variables ``MALLOC_MMAP_THRESHOLD_``/``MALLOC_TRIM_THRESHOLD_`` would. Idempotent;
     returns whether the settings are in force.
     """
     global _ALLOCATOR_TUNED
@@ -114,9 +111,9 @@ def tune_cpu_allocator() -> bool:
         return _ALLOCATOR_TUNED
     try:
         libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_mmap_threshold, m_mmap_max = -1, -3, -4
-        _ALLOCATOR_TUNED = all(libc.mallopt(option, value) for option, value in (
-            (m_mmap_threshold, 32 * 1024 * 1024), (m_mmap_max, 0), (m_trim_threshold, 1 << 30)))
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        _ALLOCATOR_TUNED = bool(libc.mallopt(m_mmap_threshold, 32 * 1024 * 1024)) and bool(
+            libc.mallopt(m_trim_threshold, 1 << 30))
     except (OSError, AttributeError):  # not glibc
         _ALLOCATOR_TUNED = False
     return _ALLOCATOR_TUNED

@@ -81,6 +81,48 @@ void block(const Taps& t, int x0, const float* w, const float* bias, int act, fl
   }
 }
 
+// A one-output stride-1 layer, two output rows (y and y + 1) at once: input row j of the k + 1 in t.rows
+// serves tap row j of the first and tap row j - 1 of the second, so each load feeds two multiply-adds.
+// `w` is (k, k, cin).
+template <int XT>
+void pair_block(const Taps& t, int x0, const float* w, float bias, int act, float slope, float* o0, float* o1, int width) {
+  v16 a0[XT], a1[XT];
+  for (int u = 0; u < XT; ++u) a0[u] = splat(bias), a1[u] = splat(bias);
+  const int k = t.k, cin = t.cin;
+  for (int j = 0; j <= k; ++j)
+    for (int dx = 0; dx < k; ++dx) {
+      const float* src = t.rows[j] + t.col[dx] + x0;
+      const float* w0 = w + (int64_t)(j * k + dx) * cin;        // tap row j of output row y (j < k)
+      const float* w1 = w + (int64_t)((j - 1) * k + dx) * cin;  // tap row j - 1 of output row y + 1 (j >= 1)
+      if (j == 0) {
+        for (int ci = 0; ci < cin; ++ci, src += t.cs)
+          for (int u = 0; u < XT; ++u) a0[u] += load(src + LANES * u) * w0[ci];
+      } else if (j == k) {
+        for (int ci = 0; ci < cin; ++ci, src += t.cs)
+          for (int u = 0; u < XT; ++u) a1[u] += load(src + LANES * u) * w1[ci];
+      } else {
+        for (int ci = 0; ci < cin; ++ci, src += t.cs) {
+          const float s0 = w0[ci], s1 = w1[ci];
+          for (int u = 0; u < XT; ++u) {
+            const v16 v = load(src + LANES * u);
+            a0[u] += v * s0;
+            a1[u] += v * s1;
+          }
+        }
+      }
+    }
+  for (int u = 0; u < XT; ++u) {
+    const int base = x0 + LANES * u, n = std::min(LANES, width - base);
+    if (n <= 0) break;
+    v16 r0 = a0[u], r1 = a1[u];
+    if (act == 1) r0 = r0 > 0 ? r0 : v16{}, r1 = r1 > 0 ? r1 : v16{};
+    else if (act == 2) r0 = r0 > 0 ? r0 : r0 * slope, r1 = r1 > 0 ? r1 : r1 * slope;
+    if (n == LANES) *(v16u*)(o0 + base) = r0, *(v16u*)(o1 + base) = r1;
+    else
+      for (int l = 0; l < n; ++l) o0[base + l] = r0[l], o1[base + l] = r1[l];
+  }
+}
+
 // Output-channel blocks: BIG channels each and the remainder.
 struct Blocking {
   int co[16], size[16], count;
@@ -336,17 +378,19 @@ int fadnet_thin_conv(const Piece* pieces, int npieces, int batch, int height, in
     const int nt = omp_get_num_threads(), th = omp_get_thread_num();
     const int per = (total + nt - 1) / nt;
     const int r0 = std::min(total, th * per), r1 = std::min(total, r0 + per);
-    float* ring = new_ring(k, cin, cs);
-    int64_t held[16];  // which input row each ring slot holds
-    for (int s = 0; s < k; ++s) held[s] = INT64_MIN;
+    const int slots = k + 1;  // one more than a row needs: a one-output layer computes two rows at a time
+    float* ring = new_ring(slots, cin, cs);
+    int64_t held[17];  // which input row each ring slot holds
+    for (int s = 0; s < slots; ++s) held[s] = INT64_MIN;
     Taps t;
     t.k = k, t.cin = cin, t.cs = cs;
     for (int dx = 0; dx < k; ++dx) t.col[dx] = stride == 1 ? dx : (dx & 1) * half + (dx >> 1);
-    for (int r = r0; r < r1; ++r) {
+    for (int r = r0; r < r1;) {
       const int b = r / oh, y = r % oh;
-      for (int dy = 0; dy < k; ++dy) {
+      const int pair = cout == 1 && stride == 1 && r + 1 < r1 && y + 1 < oh;
+      for (int dy = 0; dy < k + pair; ++dy) {
         const int yy = y * stride + dy - pad;
-        const int slot = ((yy % k) + k) % k;
+        const int slot = ((yy % slots) + slots) % slots;
         const int64_t key = (int64_t)b * (height + 2 * k) + yy + k;
         float* dst = ring + (size_t)slot * cin * cs;
         if (held[slot] != key) {
@@ -355,7 +399,14 @@ int fadnet_thin_conv(const Piece* pieces, int npieces, int batch, int height, in
         }
         t.rows[dy] = dst;
       }
-      row_all(t, packed, bias, act, slope, cout, osc, osx, out + b * image + y * orow, ow);
+      float* o = out + b * image + y * orow;
+      if (pair) {
+        for (int x0 = 0; x0 < ow; x0 += LANES * 6) pair_block<6>(t, x0, packed, bias ? bias[0] : 0.f, act, slope, o, o + orow, ow);
+        r += 2;
+      } else {
+        row_all(t, packed, bias, act, slope, cout, osc, osx, o, ow);
+        r += 1;
+      }
     }
     delete[] ring;
   }
