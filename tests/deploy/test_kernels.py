@@ -1,0 +1,158 @@
+"""The compiled backend's own CPU kernels compute what PyTorch's operators compute, at every shape they take."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import warnings
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+import fadnet_nas
+from fadnet_nas.deploy import kernels
+from fadnet_nas.deploy.fold import inference_copy
+from fadnet_nas.model.networks import warp_right_to_left
+
+needs_kernel = pytest.mark.skipif(not kernels.kernel_available(), reason="no C++ compiler: the kernels fall back to torch")
+
+
+def _relative(a: torch.Tensor, b: torch.Tensor) -> float:
+    return ((a - b).abs().max() / b.abs().max()).item()
+
+
+def _pieces(batch: int, height: int, width: int, generator: torch.Generator) -> list[torch.Tensor]:
+    """Four inputs in the layouts the network hands the kernels: channels-last, NCHW, one channel, a strided view."""
+    def rand(*shape: int) -> torch.Tensor:
+        return torch.randn(*shape, generator=generator)
+
+    return [rand(batch, 4, height, width).contiguous(memory_format=torch.channels_last), rand(batch, 3, height, width),
+            rand(batch, 1, height, width), rand(batch, 5, height, width + 3)[..., 2:width + 2]]
+
+
+@needs_kernel
+@pytest.mark.parametrize(("stride", "k"), [(1, 1), (1, 3), (1, 5), (2, 3), (2, 7)])
+def test_thin_conv_matches_conv2d_on_concatenated_pieces(stride, k):
+    generator = torch.Generator().manual_seed(k + 10 * stride)
+    for cout, (height, width), planar, activation in itertools.product(
+            (1, 3, 8, 11, 16, 20), ((13, 37), (12, 40), (3, 5)), (False, True), ("none", "relu", "leaky_relu")):
+        if activation != "leaky_relu" and (cout, height) != (8, 13):  # every activation once, the rest with leaky
+            continue
+        pieces = _pieces(2, height, width, generator)
+        x = torch.cat(pieces, 1)
+        weight, bias = torch.randn(cout, x.shape[1], k, k, generator=generator), torch.randn(cout, generator=generator)
+        expected = F.conv2d(x, weight, bias, stride, k // 2)
+        expected = {"none": expected, "relu": F.relu(expected), "leaky_relu": F.leaky_relu(expected, 0.1)}[activation]
+        out = kernels.ThinConv(weight, bias, activation, planar=planar, stride=stride)(*pieces)
+        assert out.shape == expected.shape
+        assert out.is_contiguous() if planar else out.is_contiguous(memory_format=torch.channels_last)
+        assert _relative(out, expected) < 1e-5, (cout, height, width, planar, activation)
+
+
+@needs_kernel
+def test_thin_deconv_matches_conv_transpose2d():
+    generator = torch.Generator().manual_seed(3)
+    for cin, cout, (height, width) in [(8, 8, (5, 7)), (16, 16, (9, 40)), (1, 1, (6, 17)), (3, 11, (4, 33)), (5, 7, (3, 50)),
+                                       (32, 4, (2, 65))]:
+        deconv = nn.ConvTranspose2d(cin, cout, 4, 2, 1, bias=False)
+        for layout in (torch.channels_last, torch.contiguous_format):
+            x = torch.randn(2, cin, height, width, generator=generator).contiguous(memory_format=layout)
+            with torch.no_grad():
+                expected = F.leaky_relu(deconv(x), 0.1)
+                out = kernels.ThinDeconv(deconv, "leaky_relu")(x)
+            assert out.shape == expected.shape and out.is_contiguous()
+            assert _relative(out, expected) < 1e-5
+
+
+@needs_kernel
+@pytest.mark.parametrize("size", [(64, 128), (13, 37)])
+def test_warp_error_matches_grid_sample(size):
+    generator = torch.Generator().manual_seed(4)
+    height, width = size
+    left = torch.randn(2, 3, height, width, generator=generator).contiguous(memory_format=torch.channels_last)
+    right = torch.randn(2, 3, height, width, generator=generator)
+    disparity = torch.rand(2, 1, height, width, generator=generator) * (width / 2) - 3  # some sample outside the image
+    warped, error = kernels.warp_error(left, right, disparity)
+    expected = warp_right_to_left(right, disparity)
+    assert warped.shape == right.shape and error.shape == (2, 1, height, width)
+    assert _relative(warped, expected) < 1e-4
+    assert _relative(error, torch.sqrt(((left - expected) ** 2).sum(1, keepdim=True) + 1e-8)) < 1e-4
+
+
+@needs_kernel
+@pytest.mark.parametrize("size", [(64, 128), (7, 9), (4, 5), (3, 8)])
+def test_composed_head_is_the_two_layers_at_the_border_too(size):
+    torch.manual_seed(5)
+    pieces = _pieces(2, *size, torch.Generator().manual_seed(6))
+    iconv, pred = nn.Conv2d(13, 8, 3, 1, 1), nn.Conv2d(8, 1, 3, 1, 1, bias=False)
+    assert kernels.ComposedHead.beneficial(iconv, pred)
+    with torch.no_grad():
+        expected = pred(iconv(torch.cat(pieces, 1)))
+        out = kernels.ComposedHead(iconv, pred)(*pieces)
+    assert out.shape == expected.shape
+    assert _relative(out, expected) < 1e-5
+
+
+def test_composition_is_only_used_where_it_saves_work():
+    # FADNet-T's level 0: 6 inputs to 2 channels, then 1; composed, 6 * 25 = 150 multiply-adds a pixel against 126
+    assert not kernels.ComposedHead.beneficial(nn.Conv2d(6, 2, 3, 1, 1), nn.Conv2d(2, 1, 3, 1, 1, bias=False))
+    assert kernels.ComposedHead.beneficial(nn.Conv2d(12, 8, 3, 1, 1), nn.Conv2d(8, 1, 3, 1, 1, bias=False))
+
+
+@pytest.mark.parametrize("variant", ["fadnet-t", "fadnet-s"])
+@pytest.mark.parametrize("size", [(64, 128), (128, 192)])
+def test_model_with_kernels_reproduces_the_model(variant, size):
+    torch.manual_seed(0)
+    model = fadnet_nas.build_model(fadnet_nas.variant(variant)).eval()
+    folded = inference_copy(model)
+    replaced = kernels.use_thin_convs(folded)
+    generator = torch.Generator().manual_seed(1)
+    left, right = (torch.randn(1, 3, *size, generator=generator) for _ in range(2))
+    with torch.inference_mode():
+        assert _relative(folded(left, right), model(left, right)) < 1e-4
+    thin = [m for m in folded.modules() if isinstance(m, (kernels.ThinConv, kernels.ThinDeconv, kernels.ComposedHead))]
+    assert replaced > 0 and thin
+    assert isinstance(folded.warp_error, kernels.WarpError)
+    assert any(isinstance(m, kernels.ComposedHead) for m in thin) == (variant == "fadnet-s")
+
+
+def test_without_the_library_the_operators_fall_back_to_torch(monkeypatch):
+    monkeypatch.setattr(kernels, "_TRIED", True)
+    monkeypatch.setattr(kernels, "_LIBRARY", None)
+    generator = torch.Generator().manual_seed(7)
+    pieces = _pieces(1, 9, 20, generator)
+    weight, bias = torch.randn(5, 13, 3, 3, generator=generator), torch.randn(5, generator=generator)
+    out = kernels.ThinConv(weight, bias, "relu", stride=2)(*pieces)
+    assert out.is_contiguous(memory_format=torch.channels_last)
+    assert _relative(out, F.relu(F.conv2d(torch.cat(pieces, 1), weight, bias, 2, 1))) < 1e-6
+    deconv = nn.ConvTranspose2d(4, 3, 4, 2, 1, bias=False)
+    with torch.no_grad():
+        assert _relative(kernels.ThinDeconv(deconv)(pieces[0]), deconv(pieces[0])) < 1e-6
+    warped, _ = kernels.warp_error(pieces[1], pieces[1], torch.ones(1, 1, 9, 20))
+    assert _relative(warped, warp_right_to_left(pieces[1], torch.ones(1, 1, 9, 20))) < 1e-6
+
+
+def test_a_missing_compiler_is_one_warning_and_the_fallback(monkeypatch, tmp_path):
+    monkeypatch.setenv("CXX", "no-such-compiler-here")
+    monkeypatch.setenv("FADNET_NAS_CACHE", str(tmp_path))
+    with pytest.raises(RuntimeError, match="no C\\+\\+ compiler"):
+        kernels.build()
+    monkeypatch.setattr(kernels, "_TRIED", False)
+    monkeypatch.setattr(kernels, "_LIBRARY", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert kernels.library() is None and kernels.library() is None
+    assert [str(w.message) for w in caught] == [
+        "thin convolution kernel unavailable, using torch's convolution instead: no C++ compiler (no-such-compiler-here) on PATH"]
+
+
+@needs_kernel
+def test_the_library_is_built_once_into_the_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("FADNET_NAS_CACHE", str(tmp_path))
+    first = kernels.build()
+    assert first.parent == tmp_path / "kernels" and first.suffix == ".so"
+    modified = os.stat(first).st_mtime_ns
+    assert kernels.build() == first and os.stat(first).st_mtime_ns == modified  # reused, not rebuilt
+    assert [p.name for p in first.parent.iterdir()] == [first.name]  # no temporary file left behind
