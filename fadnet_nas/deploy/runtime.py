@@ -7,8 +7,11 @@ A :class:`Runtime` is a ``(backend, precision)`` pair; :func:`prepare` turns a m
 ``eager``     the PyTorch model as built (``fp32``), or a bfloat16 copy of it (``bf16``)
 ``compiled``  :func:`~fadnet_nas.deploy.fold.inference_copy` (BatchNorm folded, plain convs,
               channels-last) compiled by ``torch.compile`` (Inductor, with weight freezing: oneDNN
-              convolutions fused with their bias, activation and residual add); ``bf16`` casts the
-              folded copy first, which on CPUs with AMX runs the convolutions on the matrix units
+              convolutions fused with their bias, activation and residual add); on the CPU in
+              ``fp32`` the narrow full-resolution layers, the decoders' level-0 head and the warp
+              are first replaced by the project's own kernels (:mod:`fadnet_nas.deploy.kernels`);
+              ``bf16`` casts the folded copy, which on CPUs with AMX runs the convolutions on the
+              matrix units
 ``onnxruntime``  the folded copy exported to ONNX (:mod:`fadnet_nas.deploy.onnx`), one session
               per input size, run by ONNX Runtime (``fp32``; its CPU provider has no bf16 convolutions)
 ============  =============================================================================
