@@ -199,17 +199,34 @@ def _activate(out: Tensor, act: int, slope: float) -> Tensor:
     return F.leaky_relu(out, slope) if act == 2 else out
 
 
+#: output maps kept between calls (see ThinDeconv's reuse_output), by (weight address, shape)
+_REUSED: dict[tuple[int, tuple[int, ...]], Tensor] = {}
+#: the size from which an output is kept: glibc serves larger blocks with fresh pages on every call (its mmap
+#: threshold is 32 MiB at most), and first-touching FADNet-M's 35 MB maps took 10 ms of a 16 ms layer here
+REUSE_BYTES = 32 << 20
+
+
+def _output(like: Tensor, shape: tuple[int, ...], weight: Tensor, reuse: bool) -> Tensor:
+    if not reuse or 4 * int(torch.Size(shape).numel()) < REUSE_BYTES:
+        return like.new_empty(shape, dtype=torch.float32)
+    key = (weight.data_ptr(), shape)
+    if key not in _REUSED:
+        _REUSED[key] = like.new_empty(shape, dtype=torch.float32)
+    return _REUSED[key]
+
+
 @torch.library.custom_op("fadnet_nas::thin_deconv", mutates_args=())
-def thin_deconv(pieces: list[Tensor], weight: Tensor, act: int, slope: float) -> Tensor:
+def thin_deconv(pieces: list[Tensor], weight: Tensor, act: int, slope: float, reuse_output: bool) -> Tensor:
     """``act(conv_transpose2d(cat(pieces, 1), weight, stride 2, padding 1))`` for a 4x4 ``weight`` (in, out, 4, 4):
-    FADNet's ``upconv`` and ``upflow`` layers. Float32, contiguous."""
+    FADNet's ``upconv`` and ``upflow`` layers. Float32, contiguous. With ``reuse_output``, an output of 32 MiB or
+    more is the same tensor at every call with this weight and shape (see :class:`ThinDeconv`)."""
     lib = library()
     batch, _, height, width = pieces[0].shape
     cout = weight.shape[1]
     usable = lib is not None and weight.device.type == "cpu" and all(
         p.device.type == "cpu" and p.dtype == torch.float32 and p.shape[0] == batch and p.shape[2:] == (height, width) for p in pieces)
     if usable:
-        out = pieces[0].new_empty((batch, cout, 2 * height, 2 * width), dtype=torch.float32)
+        out = _output(pieces[0], (batch, cout, 2 * height, 2 * width), weight, reuse_output)
         table = (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
         weight = weight.contiguous()
         if lib.fadnet_thin_deconv(table, len(pieces), batch, height, width, weight.data_ptr(), cout, act, slope, out.data_ptr(),
@@ -220,16 +237,23 @@ def thin_deconv(pieces: list[Tensor], weight: Tensor, act: int, slope: float) ->
 
 
 @thin_deconv.register_fake
-def _thin_deconv_fake(pieces: list[Tensor], weight: Tensor, act: int, slope: float) -> Tensor:
+def _thin_deconv_fake(pieces: list[Tensor], weight: Tensor, act: int, slope: float, reuse_output: bool) -> Tensor:
     batch, _, height, width = pieces[0].shape
     return pieces[0].new_empty((batch, weight.shape[1], 2 * height, 2 * width), dtype=torch.float32)
 
 
 class ThinDeconv(nn.Module):
-    """An inference-only ``ConvTranspose2d(k=4, stride=2, padding=1, no bias)`` (+ activation) run by :func:`thin_deconv`."""
+    """An inference-only ``ConvTranspose2d(k=4, stride=2, padding=1, no bias)`` (+ activation) run by :func:`thin_deconv`.
 
-    def __init__(self, deconv: nn.ConvTranspose2d, activation: str = "none", slope: float = 0.1) -> None:
+    With ``reuse_output`` a large output (32 MiB or more) is one tensor overwritten at every call: only for a
+    layer whose output is consumed within the forward that computes it (:func:`use_thin_convs` sets it for the
+    decoders' layers), and not for a model run from several threads at once.
+    """
+
+    def __init__(self, deconv: nn.ConvTranspose2d, activation: str = "none", slope: float = 0.1,
+                 reuse_output: bool = False) -> None:
         super().__init__()
+        self.reuse_output = reuse_output
         if not thin_deconvertible(deconv):
             raise ValueError(f"not a bias-free 4x4 stride-2 padding-1 ConvTranspose2d: {deconv}")
         self.register_buffer("weight", deconv.weight.detach().contiguous().float())
@@ -237,7 +261,7 @@ class ThinDeconv(nn.Module):
         self.slope = float(slope)
 
     def forward(self, *pieces: Tensor) -> Tensor:
-        return torch.ops.fadnet_nas.thin_deconv(list(pieces), self.weight, self.act, self.slope)
+        return torch.ops.fadnet_nas.thin_deconv(list(pieces), self.weight, self.act, self.slope, self.reuse_output)
 
 
 def thin_deconvertible(deconv: nn.Module) -> bool:
@@ -408,7 +432,7 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
                 # the layers that feed an iconv of ours: their planar outputs are what it reads fastest
                 upconv = getattr(decoder, f"upconv{level}")  # Sequential(ConvTranspose2d, LeakyReLU)
                 if thin_deconvertible(upconv[0]) and upconv[0].out_channels <= DECONV_MAX_OUT_CHANNELS:
-                    setattr(decoder, f"upconv{level}", ThinDeconv(upconv[0], "leaky_relu", upconv[1].negative_slope))
+                    setattr(decoder, f"upconv{level}", ThinDeconv(upconv[0], "leaky_relu", upconv[1].negative_slope, reuse_output=True))
                     replaced += 1
                 upflow = f"upflow{level + 1}to{level}"
                 if thin_deconvertible(getattr(decoder, upflow)):

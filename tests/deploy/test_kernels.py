@@ -156,3 +156,18 @@ def test_the_library_is_built_once_into_the_cache(monkeypatch, tmp_path):
     modified = os.stat(first).st_mtime_ns
     assert kernels.build() == first and os.stat(first).st_mtime_ns == modified  # reused, not rebuilt
     assert [p.name for p in first.parent.iterdir()] == [first.name]  # no temporary file left behind
+
+
+@needs_kernel
+def test_a_large_deconvolution_output_is_reused_only_when_asked():
+    deconv = nn.ConvTranspose2d(16, 16, 4, 2, 1, bias=False)
+    large = torch.randn(1, 16, 288, 480)  # a 35 MB output: above glibc's mmap threshold
+    with torch.inference_mode():
+        reused = kernels.ThinDeconv(deconv, reuse_output=True)
+        first, second = reused(large), reused(large)
+        assert first.data_ptr() == second.data_ptr()
+        assert _relative(second, deconv(large)) < 1e-5
+        small = torch.randn(1, 16, 8, 8)
+        assert reused(small).data_ptr() != reused(small).data_ptr()  # below the threshold: fresh as usual
+        plain = kernels.ThinDeconv(deconv)
+        assert plain(large).data_ptr() != first.data_ptr()
