@@ -16,9 +16,6 @@
 #include <cstdint>
 #include <cstring>
 #include <omp.h>
-#ifdef __linux__
-#include <sys/mman.h>
-#endif
 
 namespace {
 
@@ -215,20 +212,6 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
   }
 }
 
-// Asks for transparent huge pages under a large output before it is first written. Maps above glibc's
-// mmap threshold (32 MiB at most: FADNet-M's 16-channel full-resolution maps are 35 MB) are fresh pages
-// on every call, and faulting them in 4 KiB at a time took longer than computing them.
-void advise_huge_pages(float* data, size_t bytes) {
-#ifdef __linux__
-  constexpr uintptr_t huge = 2u << 20;
-  if (bytes < 4 * huge) return;
-  const uintptr_t begin = ((uintptr_t)data + huge - 1) & ~(huge - 1), end = ((uintptr_t)data + bytes) & ~(huge - 1);
-  if (end > begin) madvise((void*)begin, end - begin, MADV_HUGEPAGE);
-#else
-  (void)data, (void)bytes;
-#endif
-}
-
 // A ring of `slots` rows of `cin` channels `cs` floats apart, zeroed.
 float* new_ring(int slots, int cin, int64_t cs) {
   const size_t n = (size_t)slots * cin * cs;
@@ -321,7 +304,6 @@ int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, 
               *dst++ = weight[(((int64_t)ci * cout + bl.co[i] + c) * 4 + ky_of[py][r]) * 4 + kx_of[q]];
     }
   const int total = batch * oh;
-  advise_huge_pages(out, sizeof(float) * batch * cout * osc);
 #pragma omp parallel num_threads(std::max(1, nthreads))
   {
     const int nt = omp_get_num_threads(), th = omp_get_thread_num();
@@ -386,7 +368,6 @@ int fadnet_thin_conv(const Piece* pieces, int npieces, int batch, int height, in
   const int total = batch * oh;
   // weight (cout, k, k, cin) -> per block: (k, k, cin, block size)
   float* packed = new float[(size_t)cout * k * k * cin];
-  advise_huge_pages(out, sizeof(float) * batch * image);
   const Blocking bl = blocking(cout);
   for (int i = 0; i < bl.count; ++i)
     for (int tap = 0; tap < k * k * cin; ++tap)
