@@ -38,8 +38,11 @@ FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
 ACTIVATIONS = {"none": 0, "relu": 1, "leaky_relu": 2}
 #: the widest output the kernel is used for: from 24 outputs on oneDNN's own vectors are full enough
 MAX_OUT_CHANNELS = 16
-#: the same for RB-NetS's 7x7 stride-2 input layer: at 16 outputs oneDNN was 2x faster than the kernel
+#: the same for the extractor's 7x7 stride-2 input layer (3 channels in): at 16 outputs oneDNN was faster
 STRIDED_MAX_OUT_CHANNELS = 8
+#: and RB-NetS's, which the kernel reads as its five pieces instead of an 11-channel concatenation: at 16
+#: outputs (FADNet-M) 251 ms against 270 with oneDNN and the concatenation, same process
+PIECES_STRIDED_MAX_OUT_CHANNELS = 16
 #: and for the decoders' 4x4 stride-2 transposed convolutions
 DECONV_MAX_OUT_CHANNELS = 16
 
@@ -439,7 +442,7 @@ def use_thin_convs(folded: nn.Module, max_level: int = 1, max_out_channels: int 
                     setattr(decoder, upflow, ThinDeconv(getattr(decoder, upflow)))
                     replaced += 1
     conv1 = folded.dispnetres.conv1  # Sequential(Conv2d 7x7 stride 2, LeakyReLU) on RB-NetS's five inputs
-    if thin_convertible(conv1[0]) and conv1[0].out_channels <= STRIDED_MAX_OUT_CHANNELS:
+    if thin_convertible(conv1[0]) and conv1[0].out_channels <= PIECES_STRIDED_MAX_OUT_CHANNELS:
         thin = ThinConv.from_conv(conv1[0], "leaky_relu", conv1[1].negative_slope)
         thin.reads_pieces = True
         folded.dispnetres.conv1 = thin
