@@ -1,19 +1,23 @@
-"""Thin convolutions for the CPU: FADNet's narrow full-resolution layers, vectorised over the width.
+"""The compiled backend's own CPU kernels: FADNet's narrow layers, vectorised over the image width.
 
 oneDNN vectorises a convolution over its output channels; FADNet-T/S/M's decoder layers at 1/1 and
-1/2 have 1 to 16 outputs, so most of each vector is empty there (see README, "Inference").
-:func:`thin_conv` computes such a stride-1 convolution with the image width in the vectors instead
-(``thin_conv.cpp``), and reads its input from several tensors as if they were concatenated along
-the channels, so the decoder's ``cat(upconv, upflow, skip)`` is never written out.
+1/2 have 1 to 16 outputs, so most of each vector is empty there (see README, "CPU kernels of the
+compiled backend"). The kernels here (C++ in ``thin_conv.cpp``) put 16 neighbouring output pixels of
+one channel in a vector instead:
 
-The kernel is C++ built on first use with the C++ compiler that ``torch.compile`` also needs on the
-CPU (``$CXX``, else ``g++``), with ``-O3 -march=native -fopenmp``, and cached under
-``$FADNET_NAS_CACHE`` (default ``~/.cache/fadnet_nas``) by a hash of its source, the compiler and the
-CPU. Without a compiler, or where the build fails, :func:`thin_conv` computes the same with
-``torch.nn.functional.conv2d`` (one warning says so); :func:`kernel_available` tells which.
+- :func:`thin_conv` (:class:`ThinConv`): a stride-1 or -2 convolution that reads its input from several
+  tensors as if they were concatenated along the channels, so the decoder's ``cat(upconv, upflow, skip)``
+  is never written out;
+- :func:`thin_deconv` (:class:`ThinDeconv`): the decoders' 4x4 stride-2 transposed convolution;
+- :class:`ComposedHead`: a decoder's level-0 ``pred0(iconv0(...))`` as one 5x5 convolution, exact at the border;
+- :func:`warp_error` (:class:`WarpError`): RB-NetS's warped right view and photometric error in one pass.
 
-:class:`ThinConv` is the module the compiled backend puts in place of those layers
-(:func:`use_thin_convs`); ``torch.ops.fadnet_nas.thin_conv`` is an opaque operator to ``torch.compile``.
+:func:`use_thin_convs` puts them into a folded inference copy. The library is built on first use with the
+C++ compiler that ``torch.compile`` also needs on the CPU (``$CXX``, else ``g++``), with ``-O3 -march=native
+-fopenmp``, and cached under ``$FADNET_NAS_CACHE`` (default ``~/.cache/fadnet_nas``) by a hash of its source,
+the compiler and the CPU. Without a compiler, or where the build fails, every operator computes the same
+with torch's own (one warning says so); :func:`kernel_available` tells which. To ``torch.compile`` the
+operators (``torch.ops.fadnet_nas.*``) are opaque calls.
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ from torch import Tensor, nn
 SOURCE = Path(__file__).with_name("thin_conv.cpp")
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
 ACTIVATIONS = {"none": 0, "relu": 1, "leaky_relu": 2}
-#: the widest output the kernel is used for: from 24 outputs on oneDNN's own vectors are full enough
+#: the widest iconv the kernel takes, where it measured faster; a 32-output layer (65 -> 32 at 144x240)
+#: took 8.0 ms here against oneDNN's 6.6 ms (4.0 more for its concatenation), not tried in a whole model
 MAX_OUT_CHANNELS = 16
 #: the same for the extractor's 7x7 stride-2 input layer (3 channels in): at 16 outputs oneDNN was faster
 STRIDED_MAX_OUT_CHANNELS = 8
