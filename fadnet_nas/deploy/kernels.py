@@ -154,15 +154,32 @@ def _out_size(size: int, k: int, stride: int) -> int:
     return (size + 2 * (k // 2) - k) // stride + 1
 
 
+def _activate(out: Tensor, act: int, slope: float) -> Tensor:
+    if act == 1:
+        return F.relu(out)
+    return F.leaky_relu(out, slope) if act == 2 else out
+
+
+def _joined(pieces: list[Tensor]) -> Tensor:
+    """The pieces' concatenation, which the torch fallbacks compute on."""
+    return torch.cat([p.float() for p in pieces], 1) if len(pieces) > 1 else pieces[0].float()
+
+
+def _usable(lib: ctypes.CDLL | None, pieces: list[Tensor], weight: Tensor) -> bool:
+    """Whether the kernel takes these: a loaded library, CPU float32 pieces of one batch and size."""
+    batch, _, height, width = pieces[0].shape
+    return lib is not None and weight.device.type == "cpu" and all(
+        p.device.type == "cpu" and p.dtype == torch.float32 and p.shape[0] == batch and p.shape[2:] == (height, width) for p in pieces)
+
+
+def _table(pieces: list[Tensor]) -> ctypes.Array:
+    return (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
+
+
 def _reference(pieces: list[Tensor], weight: Tensor, bias: Tensor | None, stride: int, act: int, slope: float,
                planar: bool) -> Tensor:
-    x = torch.cat([p.float() for p in pieces], 1) if len(pieces) > 1 else pieces[0].float()
-    out = F.conv2d(x, weight.permute(0, 3, 1, 2), bias, stride, weight.shape[1] // 2)
-    if act == 1:
-        out = F.relu(out)
-    elif act == 2:
-        out = F.leaky_relu(out, slope)
-    return _layout(out, planar)
+    out = F.conv2d(_joined(pieces), weight.permute(0, 3, 1, 2), bias, stride, weight.shape[1] // 2)
+    return _layout(_activate(out, act, slope), planar)
 
 
 @torch.library.custom_op("fadnet_nas::thin_conv", mutates_args=())
@@ -176,16 +193,13 @@ def thin_conv(pieces: list[Tensor], weight: Tensor, bias: Tensor | None, stride:
     """
     lib = library()
     batch, _, height, width = pieces[0].shape
-    usable = lib is not None and weight.device.type == "cpu" and all(
-        p.device.type == "cpu" and p.dtype == torch.float32 and p.shape[0] == batch and p.shape[2:] == (height, width) for p in pieces)
-    if not usable:
+    if not _usable(lib, pieces, weight):
         return _reference(pieces, weight, bias, stride, act, slope, planar)
     weight = weight.contiguous()
     bias = bias.contiguous() if bias is not None else None
     cout, k = weight.shape[0], weight.shape[1]
     out = _empty(pieces[0], batch, cout, _out_size(height, k, stride), _out_size(width, k, stride), planar)
-    table = (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
-    status = lib.fadnet_thin_conv(table, len(pieces), batch, height, width, k, stride, weight.data_ptr(),
+    status = lib.fadnet_thin_conv(_table(pieces), len(pieces), batch, height, width, k, stride, weight.data_ptr(),
                                   bias.data_ptr() if bias is not None else None, cout, act, slope, out.data_ptr(),
                                   int(planar), torch.get_num_threads())
     if status != 0:
@@ -199,12 +213,6 @@ def _thin_conv_fake(pieces: list[Tensor], weight: Tensor, bias: Tensor | None, s
     batch, _, height, width = pieces[0].shape
     k = weight.shape[1]
     return _empty(pieces[0], batch, weight.shape[0], _out_size(height, k, stride), _out_size(width, k, stride), planar)
-
-
-def _activate(out: Tensor, act: int, slope: float) -> Tensor:
-    if act == 1:
-        return F.relu(out)
-    return F.leaky_relu(out, slope) if act == 2 else out
 
 
 #: output maps kept between calls (see ThinDeconv's reuse_output), by (weight address, shape)
@@ -231,17 +239,13 @@ def thin_deconv(pieces: list[Tensor], weight: Tensor, act: int, slope: float, re
     lib = library()
     batch, _, height, width = pieces[0].shape
     cout = weight.shape[1]
-    usable = lib is not None and weight.device.type == "cpu" and all(
-        p.device.type == "cpu" and p.dtype == torch.float32 and p.shape[0] == batch and p.shape[2:] == (height, width) for p in pieces)
-    if usable:
+    if _usable(lib, pieces, weight):
         out = _output(pieces[0], (batch, cout, 2 * height, 2 * width), weight, reuse_output)
-        table = (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
         weight = weight.contiguous()
-        if lib.fadnet_thin_deconv(table, len(pieces), batch, height, width, weight.data_ptr(), cout, act, slope, out.data_ptr(),
+        if lib.fadnet_thin_deconv(_table(pieces), len(pieces), batch, height, width, weight.data_ptr(), cout, act, slope, out.data_ptr(),
                                   torch.get_num_threads()) == 0:
             return out
-    x = torch.cat([p.float() for p in pieces], 1) if len(pieces) > 1 else pieces[0].float()
-    return _activate(F.conv_transpose2d(x, weight, None, 2, 1), act, slope).contiguous()
+    return _activate(F.conv_transpose2d(_joined(pieces), weight, None, 2, 1), act, slope).contiguous()
 
 
 @thin_deconv.register_fake

@@ -24,6 +24,12 @@ typedef float v16u __attribute__((vector_size(64), aligned(4)));
 
 inline v16 load(const float* p) { return *(const v16u*)p; }
 inline v16 splat(float s) { return v16{} + s; }
+// act: 0 none, 1 relu, 2 leaky relu with `slope`
+inline v16 activate(v16 a, int act, float slope) {
+  if (act == 1) return a > 0 ? a : v16{};
+  if (act == 2) return a > 0 ? a : a * slope;
+  return a;
+}
 
 struct Piece {           // element (b, c, y, x) is data[b*sb + c*sc + y*sy + x*sx]
   const float* data;
@@ -70,9 +76,7 @@ void block(const Taps& t, int x0, const float* w, const float* bias, int act, fl
     const int n = std::min(LANES, width - base);
     if (n <= 0) break;
     for (int co = 0; co < COB; ++co) {
-      v16 a = acc[u][co];
-      if (act == 1) a = a > 0 ? a : v16{};
-      else if (act == 2) a = a > 0 ? a : a * slope;
+      const v16 a = activate(acc[u][co], act, slope);
       float* o = orow + co * osc + (int64_t)base * osx;
       if (osx == 1 && n == LANES) *(v16u*)o = a;
       else
@@ -114,9 +118,7 @@ void pair_block(const Taps& t, int x0, const float* w, float bias, int act, floa
   for (int u = 0; u < XT; ++u) {
     const int base = x0 + LANES * u, n = std::min(LANES, width - base);
     if (n <= 0) break;
-    v16 r0 = a0[u], r1 = a1[u];
-    if (act == 1) r0 = r0 > 0 ? r0 : v16{}, r1 = r1 > 0 ? r1 : v16{};
-    else if (act == 2) r0 = r0 > 0 ? r0 : r0 * slope, r1 = r1 > 0 ? r1 : r1 * slope;
+    const v16 r0 = activate(a0[u], act, slope), r1 = activate(a1[u], act, slope);
     if (n == LANES) *(v16u*)(o0 + base) = r0, *(v16u*)(o1 + base) = r1;
     else
       for (int l = 0; l < n; ++l) o0[base + l] = r0[l], o1[base + l] = r1[l];
@@ -254,9 +256,8 @@ void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const f
     const int base = 2 * (i0 + LANES * u), n = std::min(2 * LANES, owidth - base);
     if (n <= 0) break;
     for (int co = 0; co < COB; ++co) {
-      v16 a = __builtin_shuffle(even[u][co], odd[u][co], lo), b = __builtin_shuffle(even[u][co], odd[u][co], hi);
-      if (act == 2) a = a > 0 ? a : a * slope, b = b > 0 ? b : b * slope;
-      else if (act == 1) a = a > 0 ? a : v16{}, b = b > 0 ? b : v16{};
+      const v16 a = activate(__builtin_shuffle(even[u][co], odd[u][co], lo), act, slope);
+      const v16 b = activate(__builtin_shuffle(even[u][co], odd[u][co], hi), act, slope);
       float* o = orow + co * osc + base;
       if (n == 2 * LANES) *(v16u*)o = a, *(v16u*)(o + LANES) = b;
       else
