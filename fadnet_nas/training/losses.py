@@ -26,27 +26,56 @@ def pool_ground_truth(disparity: Tensor, valid: Tensor, factor: int) -> tuple[Te
     return pooled, weight > 0
 
 
+def _pooled_pyramid(disparity: Tensor, valid: Tensor, factors: set[int], max_disp: float
+                    ) -> dict[int, tuple[Tensor, Tensor]]:
+    """Ground truth and loss mask (``0 < gt < max_disp``) of each power-of-two ``factor`` in one pass.
+
+    Each level pools the one before it by 2 as (sum of valid values, count of valid pixels), which is
+    the masked average over the full-resolution block, as :func:`pool_ground_truth` computes, with
+    a seventh of the memory traffic.
+    """
+    out: dict[int, tuple[Tensor, Tensor]] = {}
+    if 1 in factors:
+        out[1] = disparity, valid & (disparity > 0) & (disparity < max_disp)
+    count = valid.to(disparity.dtype)
+    total = torch.where(valid, disparity, torch.zeros_like(disparity))
+    factor = 1
+    while factor < max(factors):
+        factor *= 2
+        # sums over 2x2 blocks (avg_pool2d times 4 is exact in binary floating point)
+        total = F.avg_pool2d(total, 2) * 4.0
+        count = F.avg_pool2d(count, 2) * 4.0
+        if factor in factors:
+            gt = total / count.clamp_min(1e-12)
+            out[factor] = gt, (count > 0) & (gt > 0) & (gt < max_disp)
+    return out
+
+
 def multiscale_loss(outputs: Sequence[Tensor], disparity: Tensor, valid: Tensor, weights: Sequence[float],
                     max_disp: float, pooled: dict[int, tuple[Tensor, Tensor]] | None = None) -> Tensor:
     """Weighted sum over scales of smooth L1 on valid pixels (``0 < gt < max_disp``).
 
     ``outputs[s]`` is the prediction at ``1/2**s``; scales whose weight is 0 are skipped.
     ``pooled`` caches the ground truth and mask of each scale between calls on the same batch.
+    Each scale's term is the mean over its masked pixels, computed as a masked sum over the count
+    (no boolean indexing: that gathers into new tensors and synchronises on their size).
     """
     if len(weights) != len(outputs):
         raise ValueError(f"{len(weights)} loss weights for {len(outputs)} outputs")
     pooled = {} if pooled is None else pooled
+    factors = {disparity.shape[-1] // output.shape[-1] for output, weight in zip(outputs, weights) if weight != 0}
+    missing = factors - set(pooled)
+    if missing:
+        pooled.update(_pooled_pyramid(disparity, valid, missing | set(pooled), max_disp))
     total = outputs[0].new_zeros(())
     for output, weight in zip(outputs, weights):
         if weight == 0:
             continue
-        factor = disparity.shape[-1] // output.shape[-1]
-        if factor not in pooled:
-            gt, ok = pool_ground_truth(disparity, valid, factor)
-            pooled[factor] = gt, ok & (gt > 0) & (gt < max_disp)
-        gt, mask = pooled[factor]
-        if mask.any():
-            total = total + weight * F.smooth_l1_loss(output[mask], gt[mask], reduction="mean")
+        gt, mask = pooled[disparity.shape[-1] // output.shape[-1]]
+        per_pixel = F.smooth_l1_loss(output, gt.to(output.dtype), reduction="none")
+        count = mask.sum()
+        term = torch.where(mask, per_pixel, torch.zeros_like(per_pixel)).sum() / count.clamp_min(1)
+        total = total + weight * term  # a scale with no valid pixel adds 0
     return total
 
 
