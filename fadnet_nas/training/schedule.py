@@ -79,11 +79,15 @@ class Schedule:
     name: str = "custom"
     #: decay per step of the weights' moving average (None: none)
     ema: float | None = None
+    #: the average's decay warms up as ``min(ema, (1 + n) / (10 + n))`` at update n (see training.average)
+    ema_warmup: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         optimizer = {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay}
         if self.ema is not None:
             optimizer["ema"] = self.ema
+            if self.ema_warmup:
+                optimizer["ema_warmup"] = True
         return {
             "name": self.name,
             "optimizer": optimizer,
@@ -167,7 +171,8 @@ def synthetic_schedule() -> Schedule:
     steps = (200, 200, 200, 900)
     decays = (1, 1, 1, 2)  # as the paper's 20/20/20/30 epochs halved every 10: three rates in the last round
     return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // (n + 1))
-                          for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name="synthetic", ema=0.99)
+                          for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name="synthetic", ema=0.99,
+                    ema_warmup=True)
 
 
 BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
@@ -179,7 +184,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
     fields.mapping(data, ("name", "optimizer", "rounds"), required=("rounds",), what="a mapping with 'rounds'")
     opt = data.get("optimizer") or {}
     opt_fields = fields.at("optimizer")
-    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay", "ema"))
+    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay", "ema", "ema_warmup"))
     betas = tuple(opt_fields.sequence("betas", opt.get("betas", (0.9, 0.999)), length=2))
     for i, beta in enumerate(betas):
         opt_fields.number(f"betas[{i}]", beta, minimum=0.0, maximum=0.999999)
@@ -188,6 +193,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
     ema = opt.get("ema")
     if ema is not None:
         ema = float(opt_fields.number("ema", ema, minimum=0.0, maximum=0.999999))
+    ema_warmup = opt_fields.boolean("ema_warmup", opt.get("ema_warmup", False))
     raw_rounds = data["rounds"]
     if not isinstance(raw_rounds, list) or not raw_rounds:
         raise fields.fail("rounds", "expected a non-empty list")
@@ -209,7 +215,8 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
                 rate[key] = where.integer(key, raw[key], minimum=0) if key == "warmup" else where.integer(key, raw[key])
         rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
     return Schedule(tuple(rounds), betas=(float(betas[0]), float(betas[1])), amsgrad=amsgrad,
-                    weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)), ema=ema)
+                    weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)), ema=ema,
+                    ema_warmup=ema_warmup)
 
 
 def load_schedule(name_or_path: str) -> Schedule:

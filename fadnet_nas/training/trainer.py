@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
@@ -48,6 +47,7 @@ from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
 from ..model.checkpoint import read_checkpoint
 from ..spec import Spec, spec_from_dict
+from .average import WeightAverage
 from .batches import PositionedSamples, collate_batch, mix_seed, step_indices
 from .curve import plot_learning_curve
 from .losses import fadnet_loss
@@ -57,7 +57,7 @@ from .state import describe_init, load_init, rng_state, set_rng_state, weights_c
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
 #: reused as if they were this code's.
-TRAINING_REVISION = 2
+TRAINING_REVISION = 3
 
 
 @dataclass
@@ -95,6 +95,18 @@ class TrainConfig:
     #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
     #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
     grad_clip: float | None = None
+
+
+def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
+    """Adam (AMSGrad as the schedule says) over ``model``'s parameters, at the first round's rate.
+
+    The fused implementation (one kernel for every parameter's whole update) where torch has it for
+    the device, CPU and CUDA: on FADNet-T's 264 tensors it takes a third of the time of the foreach
+    one (``benchmarks/bench_train_step.py``); elsewhere foreach.
+    """
+    fast = {"fused": True} if device.type in ("cpu", "cuda") else {"foreach": True}
+    return torch.optim.Adam(model.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas, amsgrad=schedule.amsgrad,
+                            weight_decay=schedule.weight_decay, **fast)
 
 
 @dataclass
@@ -145,13 +157,10 @@ class Trainer:
             ids = [self.device.index] if self.device.type == "cuda" else None
             self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
         schedule = config.schedule
-        self.optimizer = torch.optim.Adam(self.module.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas,
-                                          amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay,
-                                          foreach=True)  # one kernel per step for all parameters, not one each
+        self.optimizer = make_optimizer(self.module, schedule, self.device)
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
         #: the moving average of the weights and BN statistics (schedule.ema), or None; see :attr:`evaluated`
-        self.ema = (AveragedModel(self.module, multi_avg_fn=get_ema_multi_avg_fn(schedule.ema), use_buffers=True)
-                    if schedule.ema is not None else None)
+        self.ema = WeightAverage(self.module, schedule.ema, schedule.ema_warmup) if schedule.ema is not None else None
         # CUDA autocasts to fp16, which needs loss scaling; the CPU autocasts to bf16, which does not
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp and self.device.type == "cuda")
         self.position = Position()
@@ -279,7 +288,8 @@ class Trainer:
             raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
                                 f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
         saved = schedule_from_dict(state["schedule"])
-        if saved.rounds != self.config.schedule.rounds or saved.ema != self.config.schedule.ema:
+        if (saved.rounds, saved.ema, saved.ema_warmup) != (self.config.schedule.rounds, self.config.schedule.ema,
+                                                           self.config.schedule.ema_warmup):
             raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
         self._check_extra_state(state)
         recorded = state.get("init")

@@ -1,0 +1,128 @@
+"""The training step's faster parts compute what the plain versions compute."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+import fadnet_nas
+from fadnet_nas.training.average import WeightAverage
+from fadnet_nas.training.losses import multiscale_loss, pool_ground_truth
+
+
+def _indexed_loss(outputs, disparity, valid, weights, max_disp):
+    """The loss as boolean indexing writes it: each scale's pooled ground truth, its masked mean."""
+    total = outputs[0].new_zeros(())
+    for output, weight in zip(outputs, weights):
+        if weight == 0:
+            continue
+        gt, ok = pool_ground_truth(disparity, valid, disparity.shape[-1] // output.shape[-1])
+        mask = ok & (gt > 0) & (gt < max_disp)
+        if mask.any():
+            total = total + weight * F.smooth_l1_loss(output[mask], gt[mask], reduction="mean")
+    return total
+
+
+@pytest.mark.parametrize("density", [1.0, 0.3, 0.0])
+def test_the_masked_sum_loss_equals_the_indexed_one_with_its_gradients(density):
+    torch.manual_seed(0)
+    gt = torch.rand(2, 1, 64, 128) * 220  # some pixels beyond max_disp
+    valid = torch.rand(2, 1, 64, 128) < density
+    outputs = [(torch.rand(2, 1, 64 // 2**s, 128 // 2**s) * 100).requires_grad_() for s in range(7)]
+    weights = (0.32, 0.16, 0.0, 0.04, 0.02, 0.01, 0.005)
+    expected = _indexed_loss(outputs, gt, valid, weights, 192)
+    got = multiscale_loss(outputs, gt, valid, weights, 192)
+    assert got.item() == pytest.approx(expected.item(), rel=1e-5, abs=1e-6)
+    if density:
+        for a, b in zip(torch.autograd.grad(expected, outputs, allow_unused=True),
+                        torch.autograd.grad(got, outputs, allow_unused=True)):
+            assert (a is None and b is None) or torch.allclose(a, b, rtol=1e-5, atol=1e-9)
+
+
+def test_the_weight_average_equals_torch_averaged_model_bit_for_bit():
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    reference = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(0.9), use_buffers=True)
+    ours = WeightAverage(model, 0.9)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        with torch.no_grad():
+            for tensor in (*model.parameters(), *model.buffers()):
+                tensor.add_(torch.randn(tensor.shape, generator=generator).to(tensor.dtype) * 3)
+        reference.update_parameters(model)
+        ours.update_parameters(model)
+    expected, got = reference.state_dict(), ours.state_dict()
+    assert expected.keys() == got.keys()
+    assert all(torch.equal(expected[k], got[k]) for k in expected)
+    # a checkpoint of one loads into the other
+    WeightAverage(model, 0.9).load_state_dict(expected)
+
+
+def test_the_weight_average_follows_a_replaced_parameter_tensor():
+    model = torch.nn.Sequential(torch.nn.Conv2d(2, 3, 3), torch.nn.BatchNorm2d(3))
+    average = WeightAverage(model, 0.5)
+    average.update_parameters(model)  # the first update copies
+    first = model[0].weight.detach().clone()
+    model[0].weight.data = torch.ones_like(model[0].weight)  # a new tensor in the slot, as .to(memory_format=...) makes
+    average.update_parameters(model)
+    assert torch.allclose(average.module[0].weight, (first + 1) / 2)
+
+
+def test_the_warmed_up_average_forgets_the_initial_weights_sooner():
+    model = torch.nn.Linear(1, 1, bias=False)
+    plain, warm = WeightAverage(model, 0.99), WeightAverage(model, 0.99, warmup=True)
+    with torch.no_grad():
+        model.weight.fill_(0.0)
+    for average in (plain, warm):
+        average.update_parameters(model)  # the initial weights
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    for _ in range(100):
+        plain.update_parameters(model)
+        warm.update_parameters(model)
+    # the plain average still holds 0.99 ** 100 = 37 % of the initial weight; the warmed-up one next to nothing
+    assert plain.module.weight.item() == pytest.approx(1 - 0.99**100, abs=1e-5)
+    assert warm.module.weight.item() > 0.999
+    expected = 1.0
+    for n in range(1, 101):
+        expected *= min(0.99, (1 + n) / (10 + n))
+    assert warm.module.weight.item() == pytest.approx(1 - expected, abs=1e-5)
+
+
+def test_the_schedule_file_keeps_the_average_warm_up(tmp_path):
+    from fadnet_nas.training import dump_schedule, load_schedule, synthetic_schedule
+
+    schedule = synthetic_schedule()
+    assert schedule.ema_warmup
+    dump_schedule(schedule, tmp_path / "s.yaml")
+    assert load_schedule(str(tmp_path / "s.yaml")).ema_warmup
+    dump_schedule(dataclasses.replace(schedule, ema_warmup=False), tmp_path / "t.yaml")
+    assert not load_schedule(str(tmp_path / "t.yaml")).ema_warmup
+
+
+def test_a_new_network_starts_with_bilinear_upsamplers_and_zero_residual_heads():
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    ramp = torch.arange(8.0).view(1, 1, 1, 8).expand(1, 1, 8, 8)
+    for net in (model.cunet, model.dispnetres):
+        up = net.upflow3to2(ramp)[..., 2:-2, 2:-2]  # away from the zero-padded border
+        assert torch.allclose(up[..., 1:] - up[..., :-1], torch.full_like(up[..., 1:], 0.5))  # a ramp stays a ramp
+    assert all(getattr(model.dispnetres, f"pred_res{k}").weight.abs().sum() == 0 for k in range(7))
+    model.train()
+    left, right = torch.randn(1, 3, 64, 128), torch.randn(1, 3, 64, 128)
+    initial, final = model(left, right)
+    assert all(torch.equal(torch.relu(i), f) for i, f in zip(initial, final))  # RB-NetS starts as the identity
+
+
+def test_under_autocast_the_disparity_path_stays_float32():
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).train()
+    torch.nn.init.normal_(model.dispnetres.pred_res0.weight, std=1e-3)  # residuals far below bfloat16's step at 40 px
+    left, right = torch.randn(1, 3, 64, 128), torch.randn(1, 3, 64, 128)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        initial, final = model(left, right)
+    assert all(o.dtype == torch.float32 for o in (*initial, *final))
+    loss = final[0].sum() + initial[0].sum()
+    loss.backward()
+    assert model.dispnetres.pred_res0.weight.grad.abs().sum() > 0
