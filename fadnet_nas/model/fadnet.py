@@ -46,11 +46,23 @@ class FADNet(nn.Module):
         self.memory_format = torch.contiguous_format
 
     def reset_parameters(self) -> None:
-        """The released initialisation: Kaiming-normal conv weights, zero biases, unit BN.
+        """The released initialisation (Kaiming-normal conv weights, zero biases, unit BN), except two kinds
+        of layer that start as what they are for.
 
         PyTorch's default (Kaiming-uniform with a=sqrt(5)) starts the deep decoder with much
-        smaller activations, and training from scratch is markedly slower with it.
-        A model built on the meta device (shapes only: a supernet's templates) has nothing to initialise.
+        smaller activations, and training from scratch is markedly slower with it. The exceptions:
+
+        - the disparity upsamplers (``upflow{K+1}to{K}``, 1-to-1 4x4 transposed convs) start as
+          bilinear upsampling, as FCN initialises its upsampling layers; a random 4x4 kernel makes the
+          coarse prediction that each finer scale reads a checkerboard of random gain and sign;
+        - RB-NetS's residual heads (``pred_res*``) start at zero, so the refinement network starts
+          as the identity on RB-NetC's disparities (the zero-initialised last layer of a residual
+          branch, as in Goyal et al. 2017): with random heads the two networks' outputs start far
+          apart, RB-NetS learns to cancel RB-NetC's error, and RB-NetC's fine outputs stayed worse than
+          the constant guess for the first few hundred steps (``benchmarks/bench_learning_curves.py``).
+
+        Neither changes the architecture or a loaded checkpoint. A model built on the meta device
+        (shapes only: a supernet's templates) has nothing to initialise.
         """
         if any(p.is_meta for p in self.parameters()):
             return
@@ -62,6 +74,13 @@ class FADNet(nn.Module):
             elif isinstance(module, nn.BatchNorm2d):
                 nn.init.ones_(module.weight)
                 nn.init.zeros_(module.bias)
+        bilinear = torch.tensor([0.25, 0.75, 0.75, 0.25])
+        with torch.no_grad():
+            for net in (self.cunet, self.dispnetres):
+                for level in range(6):
+                    getattr(net, f"upflow{level + 1}to{level}").weight.copy_(torch.outer(bilinear, bilinear).view(1, 1, 4, 4))
+            for level in range(7):
+                nn.init.zeros_(getattr(self.dispnetres, f"pred_res{level}").weight)
 
     def train(self, mode: bool = True) -> FADNet:
         """Switch mode; eval mode also switches to ``inference_memory_format``.
