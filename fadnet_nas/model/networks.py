@@ -24,6 +24,20 @@ from .correlation import correlation, correlation_standard_ops
 NUM_SCALES = 7  # outputs at 1/1 … 1/64
 
 
+def full_precision(layer: nn.Module, x: Tensor) -> Tensor:
+    """``layer(x)`` in float32 when autocast is on for ``x``'s device, else as it is.
+
+    The disparity path (each scale's prediction head, the upsampler of the coarser prediction, the
+    residual sums) carries disparities in full-resolution pixels, up to ``max_disp``: in bfloat16 a
+    value of 32 to 64 px is rounded to 0.25 px, and RB-NetS's residual corrections, fractions of a
+    pixel, vanish when added to it. These layers have one output channel, so float32 costs little.
+    """
+    if torch.is_autocast_enabled(x.device.type):
+        with torch.autocast(x.device.type, enabled=False):
+            return layer(x.float())
+    return layer(x)
+
+
 def encoder_layout(first: int = 1, last: int = 6) -> list[tuple[str, int, int]]:
     """(name, level, stride) of the standard encoder blocks with level in [first, last]."""
     layout = []
@@ -72,19 +86,19 @@ class Decoder(nn.Module):
         base at its scale *before* it is upsampled for the next scale.
         """
         preds: list[Tensor] = [top] * NUM_SCALES
-        pred = getattr(self, f"{self._pred_name}6")(top)
+        pred = full_precision(getattr(self, f"{self._pred_name}6"), top)
         if base is not None:
             pred = pred + base[6]
         preds[6] = pred
         features = top
         for level in range(5, -1, -1):
             up = getattr(self, f"upconv{level}")(features)
-            up_pred = getattr(self, f"upflow{level + 1}to{level}")(pred)
+            up_pred = full_precision(getattr(self, f"upflow{level + 1}to{level}"), pred)
             iconv = getattr(self, f"iconv{level}")
-            pieces = (up, up_pred, skips[level])
+            pieces = (up, up_pred.to(up.dtype), skips[level])
             # an inference layer that reads the pieces as one input without making it (deploy.kernels.ThinConv)
             features = iconv(*pieces) if getattr(iconv, "reads_pieces", False) else iconv(torch.cat(pieces, 1))
-            pred = getattr(self, f"{self._pred_name}{level}")(features)
+            pred = full_precision(getattr(self, f"{self._pred_name}{level}"), features)
             if base is not None:
                 pred = pred + base[level]
             preds[level] = pred
@@ -140,6 +154,9 @@ class RBNetC(Decoder):
                 right_top: Tensor) -> list[Tensor]:
         left_top = left_features[skip_names[self.level]]
         correlate = correlation_standard_ops if self.standard_ops else correlation
+        if torch.is_autocast_enabled(left_top.device.type):
+            # a mean of products whose differences between displacements are what matching reads: float32
+            left_top, right_top = left_top.float(), right_top.float()
         corr = F.leaky_relu(correlate(left_top, right_top, self.displacements), LEAKY_SLOPE)
         x = getattr(self, self.post_correlation)(torch.cat((self.conv_redir(left_top), corr), 1))
         skips: list[Tensor] = [left] + [left_features[skip_names[k]] for k in range(1, self.level)] + [x]
