@@ -100,6 +100,22 @@ class ProvisionedConv(nn.Module):
         return F.conv2d(x, weight, None, self.conv.stride, self.conv.padding)
 
 
+class StridedPointwiseConv(nn.Conv2d):
+    """A 1x1 convolution with a stride, as ``nn.Conv2d`` (same parameters, names and attributes).
+
+    In training mode on channels_last inputs it subsamples first and runs the stride-1 1x1
+    convolution on what is left, which computes the same: oneDNN's channels_last backward of a
+    strided 1x1 convolution with fewer than 8 input channels crashes (segfault) under PyTorch 2.13
+    CPU (FADNet's narrow shortcuts, 2 and 4 channels), and its stride-1 backward does not.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training and self.stride != (1, 1) and x.is_contiguous(memory_format=torch.channels_last) and x.shape[1] > 1:
+            sub = x[:, :, :: self.stride[0], :: self.stride[1]].contiguous(memory_format=torch.channels_last)
+            return F.conv2d(sub, self.weight, self.bias)
+        return super().forward(x)
+
+
 class ResBlock(nn.Module):
     """conv3x3(s)-BN-ReLU-conv3x3-BN plus a shortcut (1x1 conv + BN when the shape changes), ReLU.
 
@@ -120,7 +136,8 @@ class ResBlock(nn.Module):
         if provisioned_in is not None:
             self.shortcut = nn.Sequential(ProvisionedConv(provisioned_in, out_channels, 1, stride), nn.BatchNorm2d(out_channels))
         elif stride != 1 or in_channels != out_channels:
-            self.shortcut = nn.Sequential(nn.Conv2d(in_channels, out_channels, 1, stride, bias=True), nn.BatchNorm2d(out_channels))
+            self.shortcut = nn.Sequential(StridedPointwiseConv(in_channels, out_channels, 1, stride, bias=True),
+                                          nn.BatchNorm2d(out_channels))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = F.relu(self.bn1(self.conv1(x)), inplace=True)

@@ -29,7 +29,8 @@ class FADNet(nn.Module):
     final ``(B, 1, H, W)`` disparity in pixels; with ``return_initial=True`` the pair
     ``(rbnetc_disparity, final_disparity)``. In train mode it returns
     ``(rbnetc_outputs, final_outputs)``, each seven maps from full resolution to 1/64, all in
-    full-resolution pixels.
+    full-resolution pixels; with ``return_correlation=True`` also RB-NetC's correlation volume
+    ``(B, displacements, H / stride, W / stride)`` (for :func:`fadnet_nas.training.matching_loss`).
     """
 
     def __init__(self, spec: Spec) -> None:
@@ -41,8 +42,9 @@ class FADNet(nn.Module):
         self.reset_parameters()
         #: computes ``(warped right view, photometric error)`` in place of the code in :meth:`forward` (None: that code)
         self.warp_error: nn.Module | None = None
-        #: Layout used in eval mode; train mode always runs NCHW (see :meth:`train`).
+        #: Layouts used in eval and in train mode (see :meth:`train`).
         self.inference_memory_format = torch.channels_last
+        self.training_memory_format = torch.contiguous_format
         self.memory_format = torch.contiguous_format
 
     def reset_parameters(self) -> None:
@@ -83,17 +85,17 @@ class FADNet(nn.Module):
                 nn.init.zeros_(getattr(self.dispnetres, f"pred_res{level}").weight)
 
     def train(self, mode: bool = True) -> FADNet:
-        """Switch mode; eval mode also switches to ``inference_memory_format``.
+        """Switch mode, and layout: ``inference_memory_format`` in eval mode, ``training_memory_format`` in train mode.
 
         oneDNN (CPU) runs NHWC convolutions fastest: channels_last takes about 25 % off
-        FADNet-M's CPU inference latency. Training stays NCHW because oneDNN's channels_last
-        convolution backward crashes (segfault) on this model with PyTorch 2.13 CPU.
-        Parameters keep their names and shapes in either layout, so checkpoints are unaffected.
-        Set ``inference_memory_format = torch.contiguous_format`` to never switch (the trainer
-        does, so that DistributedDataParallel's gradient buckets keep their layout).
+        FADNet-M's CPU inference latency, and about 15 % off a FADNet-T training step. A new model
+        trains NCHW (what a caller's DDP or optimizer expects of a plain module); the trainer sets
+        both layouts to one it chooses for the whole run, so that DDP's gradient buckets never see
+        a layout change. Parameters keep their names and shapes in either layout, so checkpoints are
+        unaffected.
         """
         super().train(mode)
-        return self.set_memory_format(torch.contiguous_format if mode else self.inference_memory_format)
+        return self.set_memory_format(self.training_memory_format if mode else self.inference_memory_format)
 
     def set_memory_format(self, memory_format: torch.memory_format) -> FADNet:
         """Lay parameters and inputs out as ``memory_format`` (no-op if already so)."""
@@ -102,7 +104,8 @@ class FADNet(nn.Module):
             self.memory_format = memory_format
         return self
 
-    def forward(self, left: Tensor, right: Tensor, return_initial: bool = False):  # noqa: ANN201
+    def forward(self, left: Tensor, right: Tensor, return_initial: bool = False,  # noqa: ANN201
+                return_correlation: bool = False):
         level = self.cunet.level
         if self.warp_error is None:  # the fused kernels (deploy.kernels) read any layout, NCHW inputs fastest
             left = left.contiguous(memory_format=self.memory_format)
@@ -111,6 +114,8 @@ class FADNet(nn.Module):
         features_right = self.extract_network(right)
         right_top = features_right[self.extract_network.skip_names[level]]
         initial = self.cunet(left, features_left, self.extract_network.skip_names, right_top)
+        correlation = self.cunet.last_correlation if return_correlation else None
+        self.cunet.last_correlation = None  # held for this call only
         disparity = initial[0]
         # grid_sample returns NCHW whatever its input's layout: give it the model's, so that the
         # concatenation below is one layout (an NCHW RB-NetS input made its full-resolution
@@ -128,6 +133,8 @@ class FADNet(nn.Module):
         # an inference layer that reads the pieces as one input without making it (deploy.kernels.ThinConv)
         refined = self.dispnetres(pieces if getattr(self.dispnetres.conv1, "reads_pieces", False) else torch.cat(pieces, 1), initial)
         if self.training:
+            if return_correlation:
+                return tuple(initial), tuple(refined), correlation
             return tuple(initial), tuple(refined)
         if return_initial:
             return initial[0], refined[0]

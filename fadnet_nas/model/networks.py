@@ -133,6 +133,8 @@ class RBNetC(Decoder):
         self.displacements = spec.correlation_range
         #: compute the correlation with standard operators (for exporters; see correlation_standard_ops)
         self.standard_ops = False
+        #: the correlation volume of the last call, before its activation (FADNet.forward hands it on, then clears it)
+        self.last_correlation: Tensor | None = None
         level = self.level = spec.correlation_level
         self.conv_redir = encoder_block(spec.block, spec.encoder_width(level), spec.redir_width, 1)
         self.post_correlation = f"conv{level}_1"
@@ -157,7 +159,9 @@ class RBNetC(Decoder):
         if torch.is_autocast_enabled(left_top.device.type):
             # a mean of products whose differences between displacements are what matching reads: float32
             left_top, right_top = left_top.float(), right_top.float()
-        corr = F.leaky_relu(correlate(left_top, right_top, self.displacements), LEAKY_SLOPE)
+        volume = correlate(left_top, right_top, self.displacements)
+        self.last_correlation = volume if self.training else None
+        corr = F.leaky_relu(volume, LEAKY_SLOPE)
         x = getattr(self, self.post_correlation)(torch.cat((self.conv_redir(left_top), corr), 1))
         skips: list[Tensor] = [left] + [left_features[skip_names[k]] for k in range(1, self.level)] + [x]
         for name in self.block_names:

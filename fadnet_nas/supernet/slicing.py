@@ -213,13 +213,14 @@ class Supernet(FADNet):
         return state
 
     def forward(self, left: Tensor, right: Tensor, return_initial: bool = False,  # noqa: ANN201 - as FADNet
-                ratios: Pair | None = None):
+                ratios: Pair | None = None, return_correlation: bool = False):
         if ratios is None or tuple(ratios) == self.largest:
-            return super().forward(left, right, return_initial)
+            return super().forward(left, right, return_initial, return_correlation)
         state = self.sliced_state(*ratios)
         template = self._templates[tuple(ratios)]
         template.train(self.training)
-        return functional_call(template, state, (left, right), {"return_initial": return_initial}, strict=True)
+        return functional_call(template, state, (left, right),
+                               {"return_initial": return_initial, "return_correlation": return_correlation}, strict=True)
 
     def extract(self, encoder_ratio: int, decoder_ratio: int, name: str | None = None) -> FADNet:
         """Subnet (E, D) as a standalone ``build_model(spec)`` model holding copies of its slices.

@@ -136,6 +136,7 @@ class SupernetTrainer(Trainer):
         max_disp = self.config.spec.max_disp
         p = self.position
         subnets = self.subnets_at(p.round, p.epoch, p.step, p.global_step)
+        matching = self.matching_weight
         self.optimizer.zero_grad(set_to_none=True)
         total, largest_epe, teacher = 0.0, float("nan"), None
         for i, pair in enumerate(subnets):
@@ -144,10 +145,12 @@ class SupernetTrainer(Trainer):
             sync = self.model.no_sync() if (self.model is not self.module and not last) else contextlib.nullcontext()
             with sync:
                 with torch.autocast(self.device.type, enabled=self.amp):
-                    initial, final = self.model(left, right, ratios=pair)
-                initial = [o.float() for o in initial]
-                final = [o.float() for o in final]
+                    outputs = self.model(left, right, ratios=pair, return_correlation=bool(matching))
+                initial = [o.float() for o in outputs[0]]
+                final = [o.float() for o in outputs[1]]
                 loss = fadnet_loss(initial, final, gt, valid, weights, max_disp)
+                if matching:
+                    loss = loss + matching * self.matching_term(outputs[2], gt, valid)
                 if teacher is not None and self.sandwich.distill > 0:
                     target, ok = teacher
                     loss = loss + self.sandwich.distill * fadnet_loss(initial, final, target, ok, weights, max_disp)

@@ -85,3 +85,39 @@ def fadnet_loss(rbnetc_outputs: Sequence[Tensor], final_outputs: Sequence[Tensor
     pooled: dict[int, tuple[Tensor, Tensor]] = {}
     return (multiscale_loss(rbnetc_outputs, disparity, valid, weights, max_disp, pooled)
             + multiscale_loss(final_outputs, disparity, valid, weights, max_disp, pooled))
+
+
+def matching_loss(correlation: Tensor, disparity: Tensor, valid: Tensor, stride: int, max_disp: float,
+                  temperature: float = 2.0) -> Tensor:
+    """How well RB-NetC's correlation volume alone picks the true displacement: a cross-entropy over displacements.
+
+    At each pixel of the ``1/stride`` features, the volume's values over the displacements
+    ``0 … D-1`` (``D`` = the volume's channels, at most the feature width) are standardised (zero
+    mean, unit deviation over the displacements) and read, times ``temperature``, as the logits of
+    a softmax; the target puts the true displacement ``gt / stride`` (the ground truth pooled to
+    ``1/stride``) on its two neighbouring displacements, linearly. Pixels count where the ground
+    truth is valid, ``0 < gt < max_disp``, the displacement is inside the volume, and its right
+    pixel inside the frame.
+
+    The disparity loss reaches the features only through the whole encoder-decoder that reads
+    the volume, so at the start of training, when that decoder ignores it, the features that should
+    match get almost no signal to match; this term gives them one directly. The standardisation
+    makes it blind to the volume's scale and offset, which the decoder is free to use as it likes.
+    """
+    batch, channels, height, width = correlation.shape
+    count = min(channels, width)
+    if count < 2:
+        return correlation.new_zeros(())
+    volume = correlation[:, :count].float()
+    gt, ok = pool_ground_truth(disparity, valid, stride)
+    gt = gt[..., :height, :width]
+    target = gt / stride
+    columns = torch.arange(width, device=gt.device, dtype=gt.dtype).view(1, 1, 1, width)
+    mask = ok[..., :height, :width] & (gt > 0) & (gt < max_disp) & (target <= count - 1) & (target <= columns)
+    z = (volume - volume.mean(1, keepdim=True)) / (volume.std(1, keepdim=True) + 1e-6)
+    log_p = F.log_softmax(z * temperature, dim=1)
+    low = target.clamp(0, count - 1 - 1e-4).floor()
+    high_weight = (target.clamp(0, count - 1 - 1e-4) - low)
+    low_index = low.long()
+    nll = -((1 - high_weight) * log_p.gather(1, low_index) + high_weight * log_p.gather(1, low_index + 1))
+    return torch.where(mask, nll, torch.zeros_like(nll)).sum() / mask.sum().clamp_min(1)

@@ -52,6 +52,8 @@ class Round:
     lr_decay: float = 0.5
     lr_decay_every: int = 10
     warmup: int = 0  # steps of linear learning-rate warm-up at the start of the round
+    #: weight of the matching loss on RB-NetC's correlation volume (:func:`.losses.matching_loss`; 0: none)
+    matching: float = 0.0
 
     def length(self, steps_per_epoch: int) -> tuple[int, int]:
         """(epochs, steps per epoch) of this round; a step-based round is one epoch long."""
@@ -210,6 +212,8 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
             raise fields.fail(f"rounds[{i}]", "give exactly one of epochs or steps")
         length = {k: where.integer(k, raw[k]) for k in ("epochs", "steps") if k in raw}
         rate = {k: where.number(k, raw[k], positive=True) for k in ("lr", "lr_decay") if k in raw}
+        if "matching" in raw:
+            rate["matching"] = float(where.number("matching", raw["matching"], minimum=0.0))
         for key in ("lr_decay_every", "warmup"):
             if key in raw:
                 rate[key] = where.integer(key, raw[key], minimum=0) if key == "warmup" else where.integer(key, raw[key])

@@ -50,7 +50,7 @@ from ..spec import Spec, spec_from_dict
 from .average import WeightAverage
 from .batches import PositionedSamples, collate_batch, mix_seed, step_indices
 from .curve import plot_learning_curve
-from .losses import fadnet_loss
+from .losses import fadnet_loss, matching_loss
 from .schedule import Schedule, schedule_from_dict
 from .state import describe_init, load_init, rng_state, set_rng_state, weights_checksum
 
@@ -95,6 +95,15 @@ class TrainConfig:
     #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
     #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
     grad_clip: float | None = None
+
+
+def training_layout(model: torch.nn.Module, device: torch.device) -> torch.memory_format:
+    """The layout a run trains ``model`` in: channels_last on the CPU, where oneDNN's NHWC convolutions
+    (forward and backward) are the faster ones, unless the model keeps another in both modes (a
+    supernet's weight slices are NCHW); NCHW elsewhere."""
+    if getattr(model, "inference_memory_format", None) == torch.contiguous_format or device.type != "cpu":
+        return torch.contiguous_format
+    return torch.channels_last
 
 
 def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
@@ -152,7 +161,9 @@ class Trainer:
         self.model = self.model.to(self.device)
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
-        self.module.inference_memory_format = torch.contiguous_format
+        layout = training_layout(self.module, self.device)
+        self.module.inference_memory_format = self.module.training_memory_format = layout
+        self.module.set_memory_format(layout)  # before the optimizer and the average take their tensors
         if config.world_size > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
             self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
@@ -331,17 +342,31 @@ class Trainer:
         gt = batch["disparity"].to(self.device, non_blocking=True)
         valid = batch["valid"].to(self.device, non_blocking=True)
         self.optimizer.zero_grad(set_to_none=True)
+        matching = self.matching_weight
         with torch.autocast(self.device.type, enabled=self.amp):
-            initial, final = self.model(left, right)
-        initial = [o.float() for o in initial]
-        final = [o.float() for o in final]
+            outputs = self.model(left, right, return_correlation=True) if matching else self.model(left, right)
+        initial = [o.float() for o in outputs[0]]
+        final = [o.float() for o in outputs[1]]
         loss = fadnet_loss(initial, final, gt, valid, weights, self.config.spec.max_disp)
+        if matching:
+            loss = loss + matching * self.matching_term(outputs[2], gt, valid)
         if not torch.isfinite(loss):
             raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
         self.scaler.scale(loss).backward()
         self.optimizer_step()
         mask = valid & (gt < self.config.spec.max_disp)
         return loss.item(), epe_metric(final[0].detach(), gt, mask)
+
+    @property
+    def matching_weight(self) -> float:
+        """The current round's weight of the matching loss on RB-NetC's correlation (0: not computed)."""
+        rounds = self.config.schedule.rounds
+        return rounds[min(self.position.round, len(rounds) - 1)].matching
+
+    def matching_term(self, correlation: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """:func:`.losses.matching_loss` of one forward's correlation volume."""
+        spec = self.config.spec
+        return matching_loss(correlation, gt, valid, 2 ** spec.correlation_level, spec.max_disp)
 
     def optimizer_step(self) -> None:
         """The update from the accumulated gradients: clipped to ``grad_clip``, loss-scaled on CUDA AMP."""

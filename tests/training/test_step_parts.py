@@ -126,3 +126,29 @@ def test_under_autocast_the_disparity_path_stays_float32():
     loss = final[0].sum() + initial[0].sum()
     loss.backward()
     assert model.dispnetres.pred_res0.weight.grad.abs().sum() > 0
+
+
+def test_the_matching_loss_is_low_for_a_volume_peaked_at_the_truth_and_high_elsewhere():
+    from fadnet_nas.training import matching_loss
+
+    disparity = torch.full((1, 1, 64, 256), 20.0)  # 2.5 displacements at stride 8: between 2 and 3
+    valid = torch.ones_like(disparity, dtype=torch.bool)
+    volume = torch.zeros(1, 40, 8, 32)
+    volume[:, 2], volume[:, 3] = 4.0, 4.0
+    right = matching_loss(volume, disparity, valid, 8, 192)
+    wrong = matching_loss(torch.roll(volume, 5, 1), disparity, valid, 8, 192)
+    assert right < 1.0 < wrong
+    # the scale and offset of the volume do not matter
+    assert matching_loss(volume * 3 + 7, disparity, valid, 8, 192) == pytest.approx(right.item(), rel=1e-4)
+    # no pixel counts: no valid ground truth, or displacements beyond the volume or the frame
+    assert matching_loss(volume, disparity, torch.zeros_like(valid), 8, 192) == 0
+    assert matching_loss(volume, torch.full_like(disparity, 500.0), valid, 8, 600) == 0
+
+
+def test_a_training_forward_hands_on_its_correlation_volume_and_keeps_none():
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).train()
+    left, right = torch.randn(1, 3, 64, 128), torch.randn(1, 3, 64, 128)
+    initial, final, volume = model(left, right, return_correlation=True)
+    assert volume.shape == (1, model.cunet.displacements, 8, 16) and volume.requires_grad
+    assert model.cunet.last_correlation is None
+    assert len(model(left, right)) == 2
