@@ -36,6 +36,7 @@ from .files.names import output_folder, safe_name
 from .spec import check_size, resolve_spec
 from .training import (
     BUILTIN,
+    TRAIN_BACKENDS,
     Front,
     TrainConfig,
     Trainer,
@@ -89,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-samples", type=int, default=50, help="validation pairs scored after every epoch (0 = none)")
     p.add_argument("--no-amp", action="store_true", help="disable mixed precision on CUDA")
     p.add_argument("--independent-jitter", action="store_true", help="colour-jitter the two views independently")
+    p.add_argument("--train-backend", choices=TRAIN_BACKENDS, default="eager",
+                   help="eager, or compiled: forward and backward through torch.compile (fuses the elementwise work; "
+                        "compiles on the first steps, which takes minutes on a few CPU cores)")
     return p
 
 
@@ -175,6 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         val_samples=args.val_samples or None, independent_jitter=args.independent_jitter, rank=rank,
         world_size=world_size, progress=not args.no_progress, data_name=parse_data_spec(args.data)[0].name,
         init=Path(args.init) if args.init else None, trust_checkpoint=args.trust_checkpoint,
+        train_backend=args.train_backend,
     )
     report = cli.Reporter(args.json)
     say = report.say if rank == 0 else (lambda text="": None)

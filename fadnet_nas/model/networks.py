@@ -32,10 +32,16 @@ def full_precision(layer: nn.Module, x: Tensor) -> Tensor:
     value of 32 to 64 px is rounded to 0.25 px, and RB-NetS's residual corrections, fractions of a
     pixel, vanish when added to it. These layers have one output channel, so float32 costs little.
     """
-    if torch.is_autocast_enabled(x.device.type):
+    if autocast_on(x):
         with torch.autocast(x.device.type, enabled=False):
             return layer(x.float())
     return layer(x)
+
+
+def autocast_on(x: Tensor) -> bool:
+    """Whether autocast is on for ``x``'s device (never on a device without autocast, such as meta)."""
+    kind = x.device.type
+    return torch.amp.is_autocast_available(kind) and torch.is_autocast_enabled(kind)
 
 
 def encoder_layout(first: int = 1, last: int = 6) -> list[tuple[str, int, int]]:
@@ -156,7 +162,7 @@ class RBNetC(Decoder):
                 right_top: Tensor) -> list[Tensor]:
         left_top = left_features[skip_names[self.level]]
         correlate = correlation_standard_ops if self.standard_ops else correlation
-        if torch.is_autocast_enabled(left_top.device.type):
+        if autocast_on(left_top):
             # a mean of products whose differences between displacements are what matching reads: float32
             left_top, right_top = left_top.float(), right_top.float()
         volume = correlate(left_top, right_top, self.displacements)

@@ -95,6 +95,13 @@ class TrainConfig:
     #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
     #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
     grad_clip: float | None = None
+    #: "eager", or "compiled": the forward and backward through ``torch.compile`` (AOTAutograd + Inductor), which
+    #: fuses the elementwise work around the convolutions; it compiles on the first steps (minutes on two CPU cores,
+    #: so the embedded CPU default stays eager). A supernet trains eagerly: each covered pair would be a compile.
+    train_backend: str = "eager"
+
+
+TRAIN_BACKENDS = ("eager", "compiled")
 
 
 def training_layout(model: torch.nn.Module, device: torch.device) -> torch.memory_format:
@@ -167,6 +174,10 @@ class Trainer:
         if config.world_size > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
             self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+        if config.train_backend not in TRAIN_BACKENDS:
+            raise TrainingError(f"train backend {config.train_backend!r} is not one of {', '.join(TRAIN_BACKENDS)}")
+        #: what the training step calls: the model, or its compiled forward
+        self.forward_model = torch.compile(self.model) if config.train_backend == "compiled" else self.model
         schedule = config.schedule
         self.optimizer = make_optimizer(self.module, schedule, self.device)
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
@@ -344,7 +355,7 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         matching = self.matching_weight
         with torch.autocast(self.device.type, enabled=self.amp):
-            outputs = self.model(left, right, return_correlation=True) if matching else self.model(left, right)
+            outputs = self.forward_model(left, right, return_correlation=True) if matching else self.forward_model(left, right)
         initial = [o.float() for o in outputs[0]]
         final = [o.float() for o in outputs[1]]
         loss = fadnet_loss(initial, final, gt, valid, weights, self.config.spec.max_disp)

@@ -152,3 +152,31 @@ def test_a_training_forward_hands_on_its_correlation_volume_and_keeps_none():
     assert volume.shape == (1, model.cunet.displacements, 8, 16) and volume.requires_grad
     assert model.cunet.last_correlation is None
     assert len(model(left, right)) == 2
+
+
+def test_the_compiled_training_step_computes_what_the_eager_one_does():
+    from fadnet_nas.data import SyntheticConfig, build_dataset
+    from fadnet_nas.training import TrainConfig, Trainer, fadnet_loss, synthetic_schedule
+
+    data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(height=64, width=128), seed=0)
+    config = TrainConfig(spec=fadnet_nas.variant("fadnet-t"), schedule=synthetic_schedule().with_length(steps=1), out_dir=None,
+                         batch_size=2, crop_size=(64, 128), seed=0, progress=False, report=False, curve_every=0,
+                         train_backend="compiled")
+    trainer = Trainer(config, data, None)
+    batch = next(iter(trainer._loader(0, 0, 1, 0)))
+    trainer.module.train()
+    results = []
+    for forward in (trainer.model, trainer.forward_model):  # eager, then compiled, on the same weights and batch
+        trainer.optimizer.zero_grad(set_to_none=True)
+        initial, final = forward(batch["left"], batch["right"])
+        loss = fadnet_loss(initial, final, batch["disparity"], batch["valid"], (1.0,) * 7, 192)
+        loss.backward()
+        results.append((loss.detach(), {n: p.grad.detach().clone() for n, p in trainer.module.named_parameters()}))
+    (eager_loss, eager_grads), (compiled_loss, compiled_grads) = results
+    assert compiled_loss.item() == pytest.approx(eager_loss.item(), rel=1e-5)
+    # against the largest gradient: a bias ahead of a BN has a gradient of rounding noise only, in both
+    scale = max(g.abs().max().item() for g in eager_grads.values())
+    for name, grad in eager_grads.items():
+        assert torch.allclose(grad, compiled_grads[name], rtol=1e-3, atol=1e-5 * scale), name
+    trainer.run()  # and whole compiled steps train
+    assert trainer.weights_finite() and trainer.position.global_step == 4
