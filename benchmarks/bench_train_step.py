@@ -10,6 +10,9 @@ the share of the CPU's fp32 peak that the step's FLOPs (fvcore, forward x 3) rea
 
     git worktree add /tmp/before 2b27034
     python benchmarks/bench_train_step.py --tree /tmp/before --tree . [--workloads train,sandwich]
+    python benchmarks/bench_train_step.py --tree '.@{"channels_last": false}' --tree .   # one tree, two settings
+
+A tree may carry TrainConfig fields of its own after an ``@``, as JSON (merged over ``--options``).
 
 Only a quiet machine gives ratios worth reporting: on two cores shared with other work, OpenMP's
 barriers make a two-thread step up to 6x slower, far more than the work it has lost.
@@ -116,7 +119,7 @@ def main() -> None:
     sys.path.insert(0, str(HERE))
     from _report import cpu_description, write_json
 
-    trees = [str(Path(t).resolve()) for t in (args.tree or [str(HERE.parent)])]
+    trees = args.tree or [str(HERE.parent)]
     results: dict = {"cpu": cpu_description(), "threads": args.threads, "steps": args.steps, "options": args.options, "trees": trees,
                      "workloads": {}}
     for workload in args.workloads.split(","):
@@ -125,9 +128,12 @@ def main() -> None:
         for round_index in range(args.rounds):
             order = trees[round_index % len(trees):] + trees[:round_index % len(trees)]
             for tree in order:
-                env = {**os.environ, "PYTHONPATH": tree + os.pathsep + os.environ.get("PYTHONPATH", "")}
+                folder, _, own = tree.partition("@")
+                folder = str(Path(folder).resolve())
+                options = json.dumps({**json.loads(args.options or "{}"), **json.loads(own or "{}")})
+                env = {**os.environ, "PYTHONPATH": folder + os.pathsep + os.environ.get("PYTHONPATH", "")}
                 out = subprocess.run([sys.executable, __file__, "--child", workload, str(args.steps), str(args.warmup),
-                                      str(args.threads), args.options], env=env, cwd=tree, capture_output=True, text=True)
+                                      str(args.threads), options], env=env, cwd=folder, capture_output=True, text=True)
                 if out.returncode:
                     raise SystemExit(f"{tree}: {workload} failed:\n{out.stderr[-2000:]}")
                 child = json.loads(out.stdout.strip().splitlines()[-1])

@@ -99,18 +99,22 @@ class TrainConfig:
     #: fuses the elementwise work around the convolutions; it compiles on the first steps (minutes on two CPU cores,
     #: so the embedded CPU default stays eager). A supernet trains eagerly: each covered pair would be a compile.
     train_backend: str = "eager"
+    #: train in channels_last (True) or NCHW (False); None: channels_last on the CPU (see :func:`training_layout`)
+    channels_last: bool | None = None
 
 
 TRAIN_BACKENDS = ("eager", "compiled")
 
 
-def training_layout(model: torch.nn.Module, device: torch.device) -> torch.memory_format:
-    """The layout a run trains ``model`` in: channels_last on the CPU, where oneDNN's NHWC convolutions
-    (forward and backward) are the faster ones, unless the model keeps another in both modes (a
-    supernet's weight slices are NCHW); NCHW elsewhere."""
-    if getattr(model, "inference_memory_format", None) == torch.contiguous_format or device.type != "cpu":
+def training_layout(model: torch.nn.Module, device: torch.device, channels_last: bool | None = None) -> torch.memory_format:
+    """The layout a run trains ``model`` in: with ``channels_last`` None, channels_last on the CPU, where
+    oneDNN's NHWC convolutions (forward and backward) are the faster ones, and NCHW elsewhere; a model
+    that keeps NCHW in both modes (a supernet: its weight slices are NCHW) always trains NCHW."""
+    if getattr(model, "inference_memory_format", None) == torch.contiguous_format:
         return torch.contiguous_format
-    return torch.channels_last
+    if channels_last is None:
+        channels_last = device.type == "cpu"
+    return torch.channels_last if channels_last else torch.contiguous_format
 
 
 def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
@@ -168,7 +172,7 @@ class Trainer:
         self.model = self.model.to(self.device)
         self.module = self.model
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
-        layout = training_layout(self.module, self.device)
+        layout = training_layout(self.module, self.device, config.channels_last)
         self.module.inference_memory_format = self.module.training_memory_format = layout
         self.module.set_memory_format(layout)  # before the optimizer and the average take their tensors
         if config.world_size > 1:

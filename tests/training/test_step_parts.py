@@ -180,3 +180,25 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
         assert torch.allclose(grad, compiled_grads[name], rtol=1e-3, atol=1e-5 * scale), name
     trainer.run()  # and whole compiled steps train
     assert trainer.weights_finite() and trainer.position.global_step == 4
+
+
+def test_a_channels_last_training_step_computes_what_an_nchw_one_does():
+    from fadnet_nas.training import fadnet_loss
+
+    torch.manual_seed(0)
+    left, right = torch.randn(2, 3, 64, 128), torch.randn(2, 3, 64, 128)
+    gt, valid = torch.rand(2, 1, 64, 128) * 30, torch.ones(2, 1, 64, 128, dtype=torch.bool)
+    results = []
+    for layout in (torch.contiguous_format, torch.channels_last):
+        torch.manual_seed(1)
+        model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+        model.training_memory_format = model.inference_memory_format = layout
+        model.train()  # strided 1x1 shortcuts of 2 and 4 channels: their channels_last backward must not crash
+        initial, final = model(left, right)
+        loss = fadnet_loss(initial, final, gt, valid, (1.0,) * 7, 192)
+        loss.backward()
+        results.append((loss.item(), {n: p.grad for n, p in model.named_parameters()}))
+    (nchw_loss, nchw), (cl_loss, cl) = results
+    assert cl_loss == pytest.approx(nchw_loss, rel=1e-5)
+    scale = max(g.abs().max().item() for g in nchw.values())
+    assert all(torch.allclose(nchw[n], cl[n], rtol=1e-3, atol=1e-4 * scale) for n in nchw)  # fp32 sums in another order
