@@ -143,7 +143,7 @@ def main() -> None:
         results["variants"][name] = {"gmacs": macs / 1e9, "runtimes": rows}
         del runners, outputs
     print("max|diff|: largest difference from the released output (or the first runtime's), relative to its largest "
-          "magnitude; bf16 differences are on random weights (see README for the EPE drift of trained ones).")
+          "magnitude; bf16 differences are on random weights (see benchmarks/README.md for the EPE drift of trained ones).")
     write_json(args.json, results)
 
 
