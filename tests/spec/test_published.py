@@ -25,5 +25,6 @@ def test_the_recorded_macs_are_fvcores(name):
     assert round(report.gmacs, 2) == PUBLISHED[name].gmacs
 
 
-def test_the_readme_table_is_the_record():
-    assert markdown_table() in (ROOT / "README.md").read_text(encoding="utf-8")
+@pytest.mark.parametrize("page", ["README.md", "docs/guide/specs.md"])
+def test_the_documented_table_is_the_record(page):
+    assert markdown_table() in (ROOT / page).read_text(encoding="utf-8")
