@@ -1,5 +1,5 @@
 # The synthetic schedule with the matching loss on RB-NetC's correlation in rounds 1-3 (weight 1), for
-# benchmarks/bench_train_seeds.py --experiment matching -- --schedule benchmarks/schedules/synthetic-matching.yaml
+# benchmarks/bench_train_seeds.py --experiment matching --schedule benchmarks/schedules/synthetic-matching.yaml
 name: synthetic-matching
 optimizer:
   betas: [0.9, 0.999]
