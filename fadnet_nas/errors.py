@@ -68,6 +68,13 @@ class OutputError(FadnetError):
     exit_status = EXIT_FAILURE
 
 
+class OutputPathError(OutputError):
+    """An output path names something a write must not replace: a FIFO, a device, a socket, a folder, or a
+    symbolic link to nothing. Bad input, so exit status 2."""
+
+    exit_status = EXIT_BAD_INPUT
+
+
 class TrainingError(FadnetError):
     """Training cannot go on (a non-finite loss, a resume that does not match the run)."""
 

@@ -17,9 +17,9 @@ pixels. The model's ``metadata_props`` say all this (see :func:`metadata`).
 
 from __future__ import annotations
 
+import io
 import json
 import os
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -80,17 +80,18 @@ def export_onnx(model: FADNet, path: str | os.PathLike, height: int, width: int,
     channels = model.spec.input_channels
     example = (torch.randn(batch, channels, height, width, dtype=dtype), torch.randn(batch, channels, height, width, dtype=dtype))
     path = Path(path)
-    with tempfile.TemporaryDirectory(prefix="fadnet-onnx-") as workdir:
-        tmp = Path(workdir) / "model.onnx"
-        with warnings.catch_warnings(), torch.no_grad():
-            warnings.simplefilter("ignore")  # the exporter's notes on constant folding and tracing
-            torch.onnx.export(model, example, str(tmp), opset_version=OPSET, dynamo=False,
-                              input_names=["left", "right"], output_names=["disparity"], do_constant_folding=True)
-        proto = onnx.load(str(tmp))
-        for key, value in metadata(model, height, width, batch, precision).items():
-            proto.metadata_props.add(key=key, value=value)
-        proto.producer_name = "fadnet_nas"
-        onnx.checker.check_model(proto)
+    # exported into memory, so the only file written is the target's (atomically, checked): no scratch file in
+    # the system's temporary folder, whose disk may fill up apart from the target's
+    buffer = io.BytesIO()
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # the exporter's notes on constant folding and tracing
+        torch.onnx.export(model, example, buffer, opset_version=OPSET, dynamo=False,
+                          input_names=["left", "right"], output_names=["disparity"], do_constant_folding=True)
+    proto = onnx.load_from_string(buffer.getvalue())
+    for key, value in metadata(model, height, width, batch, precision).items():
+        proto.metadata_props.add(key=key, value=value)
+    proto.producer_name = "fadnet_nas"
+    onnx.checker.check_model(proto)
     data = proto.SerializeToString()
     atomic_save(path, lambda handle: handle.write(data))
     return path

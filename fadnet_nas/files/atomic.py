@@ -1,21 +1,33 @@
-"""Atomic file writes: a temporary file in the target folder, then ``os.replace``.
+"""Atomic file writes: a temporary file beside the target, then ``os.replace``.
 
 Checkpoints, specs and exports go through here so that an interrupted run never leaves a
-half-written file where a complete one is expected. A write that fails (a full disk, a folder
-that is not writable) removes its temporary file and raises :class:`OutputError` naming the
-folder; a temporary file left by a killed process is removed by :func:`remove_stale_temps`.
+half-written file where a complete one is expected. The rules every write follows:
+
+- **Only regular files are replaced.** A path that exists and is a FIFO, a character or block
+  device, a socket or a folder is refused with :class:`OutputPathError` (exit 2) before anything
+  is written: ``-o /dev/null`` never replaces ``/dev/null``.
+- **Symbolic links are written through.** A link to a regular file (or to a name that does not
+  exist yet in an existing folder) keeps being a link: the new content replaces its *target*,
+  atomically, with the temporary file beside the target. A link to anything else is refused as
+  above, and so is a link to nothing (whose target folder does not exist).
+- **Every write is checked.** A write, flush, ``fsync`` or rename that fails (a full disk,
+  ENOSPC; a folder that is not writable) removes the temporary file, leaves whatever stood at the
+  path untouched, and raises :class:`OutputError` (exit 1) naming the folder.
+
+A temporary file left by a killed process is removed by :func:`remove_stale_temps`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO
 
-from ..errors import OutputError
+from ..errors import OutputError, OutputPathError
 
 
 def _umask() -> int:
@@ -24,16 +36,60 @@ def _umask() -> int:
     return mask
 
 
+_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder"))
+
+
+def _kind(mode: int) -> str:
+    return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
+def write_target(path: str | os.PathLike[str]) -> Path:
+    """The file a write to ``path`` replaces: ``path`` itself, or the target of a symbolic link at ``path``.
+
+    Raises :class:`OutputPathError` when that is something other than a regular file (a FIFO, a
+    device, a socket, a folder) or a link whose target's folder does not exist; nothing is touched.
+
+    >>> write_target("/dev/null")  # doctest: +SKIP
+    OutputPathError: /dev/null: is a character device, not a regular file; refusing to replace it
+    """
+    given = Path(path)
+    try:
+        info = os.lstat(given)
+    except FileNotFoundError:
+        return given
+    except OSError as exc:
+        raise OutputError(f"{given}: cannot write there ({exc.strerror or exc})") from None
+    target = given
+    if stat.S_ISLNK(info.st_mode):
+        target = Path(os.path.realpath(given))
+        try:
+            info = os.stat(target)
+        except FileNotFoundError:
+            if target.parent.is_dir():
+                return target  # a link to a new file: written through, as open() would
+            raise OutputPathError(f"{given}: is a symbolic link to {target}, whose folder does not exist") from None
+        except OSError as exc:
+            raise OutputPathError(f"{given}: is a symbolic link that cannot be followed ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(info.st_mode):
+        via = f" (through the symbolic link {given})" if target != given else ""
+        raise OutputPathError(f"{target}{via}: is {_kind(info.st_mode)}, not a regular file; refusing to replace it")
+    return target
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO]:
-    """Open a temporary file beside ``path``; on a clean exit it replaces ``path``.
+    """Open a temporary file beside ``path`` (beside a symbolic link's target); on a clean exit it replaces that file.
+
+    See the module's rules: only a regular file (or nothing) is replaced, and a failed write
+    leaves no file behind.
 
     >>> with atomic_open("out.yaml") as f:  # doctest: +SKIP
     ...     f.write("name: x\\n")
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_open supports 'w' and 'wb', not {mode!r}")
-    target = Path(path)
+    target = write_target(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
@@ -47,6 +103,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO]:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
+        write_target(target)  # still a regular file (or nothing): never rename over what appeared meanwhile
         os.replace(tmp, target)
     except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):

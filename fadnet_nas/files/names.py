@@ -8,7 +8,8 @@ import re
 import tempfile
 from pathlib import Path
 
-from ..errors import OutputError, UsageError
+from ..errors import OutputError, OutputPathError, UsageError
+from .atomic import write_target
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9+.-]+")
 
@@ -60,9 +61,14 @@ def output_folder(path: str | os.PathLike[str], option: str = "--out") -> Path:
 
 
 def output_file(path: str | os.PathLike[str], option: str = "--out") -> Path:
-    """``path`` as a file that can be written: not a folder, in a folder that exists or can be made."""
+    """``path`` as a file that can be written: not a folder, in a folder that exists or can be made, and
+    nothing a write must not replace (a FIFO, a device, a socket: see :func:`~.atomic.write_target`)."""
     file = Path(path)
     if file.is_dir():
         raise UsageError(f"{option} {file}: is a folder; give a file name")
-    output_folder(file.parent if str(file.parent) else ".", option)
+    try:
+        target = write_target(file)
+    except OutputPathError as exc:
+        raise OutputPathError(f"{option} {exc}") from None
+    output_folder(target.parent if str(target.parent) else ".", option)
     return file
