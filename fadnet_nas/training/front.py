@@ -7,7 +7,8 @@ The search's export writes ``variants.json`` beside the spec files it exports::
      "variants": [{"name": "agx-66ms-t", "spec": "agx-66ms-t.yaml", "weights": "agx-66ms-t.pth", "trial": 1,
                    "epe": 4.2, "latency_ms": 39.3, "encoder_ratio": 1, "decoder_ratio": 1}, ...]}
 
-Paths are relative to the folder of ``variants.json``; ``weights`` (or null) are the proxy-trained
+Paths are relative to the folder of ``variants.json`` and must stay inside it (``../`` and absolute paths, or
+links that lead out, are refused without reading the file); ``weights`` (or null) are the proxy-trained
 weights a variant starts from; ``epe`` is the search's accuracy estimate. Keys the reader does not
 use are ignored, so the writer may add some.
 
@@ -73,7 +74,10 @@ def _optional(entry: Mapping, key: str, check: Callable[[str, Any], Any]) -> Any
 
 
 def _existing_file(fields: Fields, folder: Path, key: str, value: Any) -> Path:
+    """A file the manifest lists: inside its folder (links resolved), never read when outside it."""
     path = folder / fields.string(key, value)
+    if not path.resolve().is_relative_to(folder.resolve()):
+        raise fields.fail(key, f"{value!r} lies outside {folder}; a study's files stay in its folder")
     if not path.is_file():
         raise fields.fail(key, f"{path}: no such file")
     return path

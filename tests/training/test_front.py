@@ -156,6 +156,25 @@ def test_a_bad_manifest_is_one_line_naming_the_file_and_field(tmp_path, run_trai
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize("key, value", [
+    (("variants", 1, "spec"), "../../../../../../../../etc/hostname"),
+    (("variants", 1, "spec"), "/etc/hostname"),
+    (("variants", 0, "weights"), "../secret.pth"),
+    (("best", "spec"), "link-out.yaml"),
+])
+def test_manifest_paths_outside_the_study_folder_are_refused_unread(tmp_path, run_train, key, value):
+    secret = tmp_path / "secret.pth"
+    secret.write_text("SECRET-CONTENT\n")
+    study = _study(tmp_path, _broken(_manifest(), key, value))
+    (study / "link-out.yaml").symlink_to(secret)
+    code, out, err = run_train("--front", str(study), "--out", str(tmp_path / "runs"), *CLI_ARGS)
+    field = ".".join(str(k) for k in key).replace(".1.", "[1].").replace(".0.", "[0].")
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"error: {study}/variants.json: {field}: {value!r} lies outside {study}"), err
+    assert "SECRET" not in err + out and "localhost" not in err
+    assert not (tmp_path / "runs").exists()
+
+
 def test_a_missing_or_unreadable_manifest_is_one_line(tmp_path, run_train):
     code, _, err = run_train("--front", str(tmp_path), *CLI_ARGS)
     assert code == 2 and err == f"error: {tmp_path}: holds no variants.json (a study's export writes one beside the " \
