@@ -75,6 +75,13 @@ class OutputPathError(OutputError):
     exit_status = EXIT_BAD_INPUT
 
 
+class VerificationError(FadnetError):
+    """A written result fails its own check: an exported model does not reproduce PyTorch's output, or its output
+    is not finite."""
+
+    exit_status = EXIT_FAILURE
+
+
 class TrainingError(FadnetError):
     """Training cannot go on (a non-finite loss, a resume that does not match the run)."""
 

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from .. import cli
-from ..errors import EXIT_OK, UsageError
+from ..errors import EXIT_OK, UsageError, VerificationError
 from ..files.names import output_file
 from ..model import build_model
 from ..model.inference import load_trained
@@ -71,14 +71,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         right = torch.randn(args.batch, spec.input_channels, height, width, generator=generator)
         reference = model.float()(left, right)
         dtype = "float16" if args.precision == "fp16" else "float32"
-        out = ort_session(args.out).run(None, {"left": left.numpy().astype(dtype), "right": right.numpy().astype(dtype)})[0]
-        diff = float((torch.from_numpy(out).float() - reference).abs().max() / reference.abs().max().clamp_min(1e-12))
+        out = torch.from_numpy(ort_session(args.out).run(None, {"left": left.numpy().astype(dtype),
+                                                                 "right": right.numpy().astype(dtype)})[0]).float()
+        # NaN compares false with any tolerance: outputs that are not finite fail the check on their own
+        broken = {who: int((~torch.isfinite(t)).sum()) for who, t in (("PyTorch", reference), ("ONNX Runtime", out))}
+        if any(broken.values()):
+            counts = ", ".join(f"{who}: {n} values" for who, n in broken.items() if n)
+            raise VerificationError(f"{args.out}: the model's output is not finite ({counts} of {out.numel()} are NaN "
+                                    "or infinite); are the weights finite? (the file is written)")
+        diff = float((out - reference).abs().max() / reference.abs().max().clamp_min(1e-12))
         result["max_rel_diff_vs_pytorch"] = diff
         verdict = "within" if diff <= TOLERANCE else "OUTSIDE"
         report.say(f"ONNX Runtime vs PyTorch: largest difference {diff:.1e} of the largest output ({verdict} {TOLERANCE:g}"
                    f"{'; fp16 is expected to be outside' if args.precision == 'fp16' else ''})")
         if args.precision == "fp32" and diff > TOLERANCE:
-            raise UsageError(f"{args.out}: ONNX Runtime's output differs from PyTorch's by {diff:.1e} (> {TOLERANCE:g})")
+            raise VerificationError(f"{args.out}: ONNX Runtime's output differs from PyTorch's by {diff:.1e} (> {TOLERANCE:g})")
     report.result(result)
     return EXIT_OK
 

@@ -78,3 +78,23 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, args, needle):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], result.stderr
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+
+def test_the_parity_check_fails_on_nan_weights(tmp_path, capsys):
+    import fadnet_nas
+    import fadnet_nas.cli
+    from fadnet_nas.deploy.__main__ import main as deploy_main
+
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t"))
+    with torch.no_grad():
+        next(p for p in model.parameters() if p.dim() == 4).fill_(float("nan"))
+    fadnet_nas.save_checkpoint(tmp_path / "nan.pth", model)
+    out = tmp_path / "nan.onnx"
+    code = fadnet_nas.cli.run(deploy_main, ["--spec", "fadnet-t", "--weights", str(tmp_path / "nan.pth"), "--height", "64",
+                                            "--width", "128", "-o", str(out)])
+    captured = capsys.readouterr()
+    assert code == 1, captured.out + captured.err
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {out}: the model's output is not finite"), captured.err
+    assert "OUTSIDE" not in captured.out
