@@ -15,9 +15,11 @@ one channel in a vector instead:
 :func:`use_thin_convs` puts them into a folded inference copy. The library is built on first use with the
 C++ compiler that ``torch.compile`` also needs on the CPU (``$CXX``, else ``g++``), with ``-O3 -march=native
 -fopenmp``, and cached under ``$FADNET_NAS_CACHE`` (default ``~/.cache/fadnet_nas``) by a hash of its source,
-the compiler and the CPU. Without a compiler, or where the build fails, every operator computes the same
-with torch's own (one warning says so); :func:`kernel_available` tells which. To ``torch.compile`` the
-operators (``torch.ops.fadnet_nas.*``) are opaque calls.
+the compiler and the CPU, and loaded only after its SHA-256 matches the record of its build (see
+:mod:`.kernel_cache`: the folder must be ours, builds take turns on a file lock). Without a compiler, or
+where the build fails, every operator computes the same with torch's own (one warning says so);
+:func:`kernel_available` tells which. To ``torch.compile`` the operators (``torch.ops.fadnet_nas.*``) are
+opaque calls.
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ import os
 import platform
 import shutil
 import subprocess
-import tempfile
 import threading
 import warnings
 from pathlib import Path
@@ -36,6 +37,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from .kernel_cache import cached_library, trusted_folder
 
 SOURCE = Path(__file__).with_name("thin_conv.cpp")
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
@@ -81,33 +84,46 @@ def _compiler() -> str | None:
     return shutil.which(os.environ.get("CXX", "g++"))
 
 
-def build(force: bool = False) -> Path:
-    """Compile ``thin_conv.cpp`` into the cache (atomically) unless it is there; return the library's path.
+def _digest(cxx: str) -> str:
+    """What names a build: the source, the flags, the compiler's version and the CPU."""
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    return hashlib.sha256(b"\0".join([SOURCE.read_bytes(), " ".join(FLAGS).encode(), version.encode(),
+                                      _cpu_identity().encode(), platform.machine().encode()])).hexdigest()[:20]
 
-    Raises ``RuntimeError`` with the compiler's message when there is no compiler or the build fails.
-    """
+
+def _required_compiler() -> str:
     cxx = _compiler()
     if cxx is None:
         raise RuntimeError(f"no C++ compiler ({os.environ.get('CXX', 'g++')}) on PATH")
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
-    source = SOURCE.read_bytes()
-    digest = hashlib.sha256(b"\0".join([source, " ".join(FLAGS).encode(), version.encode(),
-                                        _cpu_identity().encode(), platform.machine().encode()])).hexdigest()[:20]
-    target = cache_dir() / f"thin_conv-{digest}.so"
-    if target.exists() and not force:
-        return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-    os.close(fd)
-    try:
-        result = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", tmp], capture_output=True, text=True)
+    return cxx
+
+
+def library_path() -> Path:
+    """Where the cache keeps the library for this source, compiler and CPU (built or not); needs a compiler."""
+    return cache_dir() / f"thin_conv-{_digest(_required_compiler())}.so"
+
+
+def build(force: bool = False) -> Path:
+    """Compile ``thin_conv.cpp`` into the cache unless a checked build is there; return the library's path.
+
+    The cache's rules (:mod:`.kernel_cache`): a folder that is not ours is replaced by a private one for
+    this process (one warning); a cached file is used only when its SHA-256 matches the record of its build,
+    and rebuilt otherwise; processes building at once take turns on a file lock. Raises ``RuntimeError``
+    with the compiler's message when there is no compiler or the build fails.
+    """
+    cxx = _required_compiler()
+    name = library_path().name
+    folder = trusted_folder(cache_dir())
+
+    def compile_to(out: Path) -> None:
+        result = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", str(out)], capture_output=True, text=True)
         if result.returncode != 0:
             raise RuntimeError(f"{cxx} failed on {SOURCE.name}: {result.stderr.strip().splitlines()[-1:] or result.returncode}")
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
+
+    try:
+        return cached_library(folder, name, compile_to, force)
+    except OSError as exc:
+        raise RuntimeError(f"kernel cache {folder}: {exc.strerror or exc}") from None
 
 
 def library() -> ctypes.CDLL | None:
@@ -131,7 +147,7 @@ def library() -> ctypes.CDLL | None:
                                                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
                                                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
                 _LIBRARY = lib
-            except (RuntimeError, OSError) as error:
+            except (RuntimeError, OSError, AttributeError) as error:  # AttributeError: a symbol is missing
                 warnings.warn(f"thin convolution kernel unavailable, using torch's convolution instead: {error}", stacklevel=2)
         return _LIBRARY
 

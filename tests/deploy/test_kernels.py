@@ -155,7 +155,8 @@ def test_the_library_is_built_once_into_the_cache(monkeypatch, tmp_path):
     assert first.parent == tmp_path / "kernels" and first.suffix == ".so"
     modified = os.stat(first).st_mtime_ns
     assert kernels.build() == first and os.stat(first).st_mtime_ns == modified  # reused, not rebuilt
-    assert [p.name for p in first.parent.iterdir()] == [first.name]  # no temporary file left behind
+    # beside it only its build's SHA-256 record and the build lock: no temporary file left behind
+    assert sorted(p.name for p in first.parent.iterdir()) == sorted([first.name, f"{first.name}.lock", f"{first.name}.sha256"])
 
 
 @needs_kernel
