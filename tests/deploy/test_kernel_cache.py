@@ -151,8 +151,8 @@ def test_a_planted_library_is_never_loaded(tmp_path, monkeypatch, how):
         code = LOAD.replace('warnings.simplefilter("error")', 'warnings.filterwarnings("error", message="thin convolution")')
     process = _python(code, cache)
     out, err = process.communicate(timeout=900)
-    assert process.returncode == 0, err[-3000:]
     assert not marker.exists(), "the planted library's constructor ran"
+    assert process.returncode == 0, err[-3000:]
     built = Path(out.strip().splitlines()[-1])
     if how == "without-record":
         assert built == target and check_library(target) is None  # rebuilt in place, and recorded
