@@ -41,7 +41,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from ..data import ColorJitter, TrainTransform
-from ..errors import TrainingError
+from ..errors import FadnetError, TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..evaluation.metrics import epe as epe_metric
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
@@ -205,10 +205,32 @@ class Trainer:
         self.stop_requested = True
         return at_once
 
+    def _last_good(self) -> str:
+        """Which checkpoint a stop leaves: named only when it is there."""
+        path = self.checkpoint_path
+        if path is None:
+            return "nothing was saved"
+        return f"the last good checkpoint is {path}" if path.is_file() else "no checkpoint was saved yet"
+
     def _where(self) -> str:
         p = self.position
-        last = f"the last good checkpoint is {self.checkpoint_path}" if self.out is not None else "nothing was saved"
-        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {last}"
+        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {self._last_good()}"
+
+    def _keep_training(self, error: FadnetError) -> FadnetError:
+        """``error`` (validation data failed between steps: a learning-curve point or an epoch's validation),
+        with the training so far saved first and said so.
+
+        Saved between steps as on Ctrl-C, the checkpoint's position is the step after the last update: a
+        resumed run goes on from there (after an epoch's steps: it validates that epoch again).
+        """
+        try:
+            self.save()
+            kept = (f"the training so far is saved in {self.checkpoint_path} (--resume goes on from there)"
+                    if self.checkpoint_path is not None and self.checkpoint_path.is_file() else self._last_good())
+        except FadnetError:  # weights that are not finite are never saved
+            kept = self._last_good()
+        error.args = (f"{error}; stopped, {kept}",)
+        return error
 
     def save(self) -> None:
         """Write ``last.pth`` (and ``metrics.csv``); weights that are not finite are never saved.
@@ -220,7 +242,7 @@ class Trainer:
             return
         if not self.weights_finite():
             raise TrainingError(f"non-finite weights after {self.position.global_step} steps (is the learning rate "
-                                f"too high?); not saved, the last good checkpoint is {self.checkpoint_path}")
+                                f"too high?); not saved, {self._last_good()}")
         payload = {
             "format": "fadnet_nas.train/1",
             "state_dict": self.module.state_dict(),
@@ -405,7 +427,7 @@ class Trainer:
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
                       else f"validation EPE is {result.all.epe}")
-            raise TrainingError(f"{reason} {self._where()}")
+            raise TrainingError(f"{reason} at round {self.position.round + 1}, epoch {self.position.epoch + 1}")
         return result
 
     def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
@@ -463,12 +485,18 @@ class Trainer:
                 self.updating = False
                 bar.update(1)
                 if every and self.main and p.global_step % every == 0:
-                    self._curve_point()
+                    try:
+                        self._curve_point()
+                    except FadnetError as error:
+                        raise self._keep_training(error) from None
                 if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
                     bar.close()
                     raise KeyboardInterrupt
             bar.close()
-            val = self.validate()
+            try:
+                val = self.validate()
+            except FadnetError as error:
+                raise self._keep_training(error) from None
             self._log_epoch(losses, epes, val, spec_round.lr_at(p.epoch, max(p.step - 1, 0)))
             p.epoch += 1
             p.step = 0

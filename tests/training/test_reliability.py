@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import errno
 import math
 
@@ -12,7 +13,7 @@ import yaml
 
 import fadnet_nas
 from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
-from fadnet_nas.errors import OutputError, SpecError, TrainingError
+from fadnet_nas.errors import DataError, OutputError, SpecError, TrainingError
 from fadnet_nas.training import trainer as trainer_module
 from fadnet_nas.training.schedule import load_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer
@@ -152,6 +153,54 @@ def test_a_validation_epe_that_is_not_finite_stops_the_run(tmp_path):
     trainer = _trainer(tmp_path / "run", steps=1, val=_NoValidPixels())
     with pytest.raises(TrainingError, match="no validation pixel has valid ground truth at round 1"):
         trainer.run()
+
+
+class _Unreadable(torch.utils.data.Dataset):
+    """Validation data whose image cannot be read (as a truncated PNG would be)."""
+
+    def __init__(self, folder):
+        self.base = build_dataset("synthetic:2", "val", EvalTransform(), synthetic=SyntheticConfig(64, 128))
+        self.folder = folder
+
+    def __len__(self):
+        return len(self.base)
+
+    def __getitem__(self, index):
+        raise DataError(f"{self.folder / 'left.png'}: cannot read the image")
+
+
+@pytest.mark.parametrize("curve", [True, False], ids=["curve-point", "end-of-epoch"])
+def test_validation_data_that_fails_keeps_the_training_so_far(tmp_path, curve):
+    reference = _trainer(tmp_path / "reference")  # the same run without validation, which never changes the training
+    reference.run()
+    expected = _final_weights(reference)
+
+    trainer = _trainer(tmp_path / "run", val=_Unreadable(tmp_path))
+    if not curve:  # no learning curve: the first read of the validation data is the epoch's validation
+        trainer.config = dataclasses.replace(trainer.config, curve_every=0)
+    with pytest.raises(DataError) as raised:
+        trainer.run()
+    assert str(raised.value) == (f"{tmp_path / 'left.png'}: cannot read the image; stopped, the training so far is "
+                                 f"saved in {tmp_path / 'run' / 'last.pth'} (--resume goes on from there)")
+    saved = torch.load(tmp_path / "run" / "last.pth", weights_only=True)
+    assert saved["position"]["global_step"] == trainer.position.global_step > 0  # every update made is kept
+
+    resumed = _trainer(tmp_path / "run")  # the data fixed (here: no validation), the run goes on from there
+    resumed.resume()
+    resumed.run()
+    got = _final_weights(resumed)
+    for name, tensor in expected.items():
+        assert torch.equal(tensor, got[name]), name
+
+
+def test_a_stop_before_the_first_checkpoint_names_none(tmp_path):
+    trainer = _trainer(tmp_path / "run")
+    with torch.no_grad():
+        trainer.module.cunet.pred_flow0.weight.fill_(float("nan"))
+    with pytest.raises(TrainingError, match=r"non-finite loss .* at round 1, epoch 1, step 1; stopped, no checkpoint "
+                                            r"was saved yet$"):
+        trainer.run()
+    assert not (tmp_path / "run" / "last.pth").exists()
 
 
 def test_our_checkpoints_load_without_unpickling_code(tmp_path):
