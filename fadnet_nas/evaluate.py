@@ -18,7 +18,7 @@ from . import cli
 from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .deploy.runtime import DEFAULT_RUNTIME, check_runtime, prepare
-from .errors import EXIT_OK, UsageError
+from .errors import EXIT_OK
 from .evaluation import evaluate, format_results
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
@@ -41,14 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="average per-image metrics over images, or pool all pixels")
     p.add_argument("--eval-mode", choices=["pad", "resize"], default="pad",
                    help="bring sizes to multiples of 64 by padding (exact pixels) or by resizing (disparity rescaled)")
-    p.add_argument("--max-samples", type=int, default=None, help="score only the first N pairs of each data set")
+    p.add_argument("--max-samples", type=cli.positive_int, default=None, help="score only the first N pairs of each data set")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.max_samples is not None and args.max_samples < 1:
-        raise UsageError(f"--max-samples: must be at least 1, got {args.max_samples}")
     size_option = "--height/--width"
     if getattr(args, "synthetic_size", None):
         size_option = "--synthetic-size"

@@ -22,7 +22,7 @@ from . import cli
 from .cost import resolve_device
 from .cost.summary import format_summary, summarize
 from .deploy.runtime import check_runtime
-from .errors import EXIT_OK, UsageError
+from .errors import EXIT_OK
 from .spec import check_size, dumps_spec, resolve_spec
 
 
@@ -34,15 +34,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency", action="store_true",
                    help="also give the eval-mode latency on --device (measured on a torch device, predicted by a profile)")
     cli.add_runtime_arguments(p, "the latency is measured (a profile must have been measured the same way)")
-    p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
-    p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
+    p.add_argument("--warmup", type=cli.nonneg_int, default=3, help="untimed forwards before timing")
+    p.add_argument("--repeats", type=cli.positive_int, default=10, help="timed forwards; the median is reported")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.repeats < 1 or args.warmup < 0:
-        raise UsageError("--repeats must be >= 1 and --warmup >= 0")
     torch.set_grad_enabled(False)
     spec = resolve_spec(args.spec)
     check_size(args.height, args.width)

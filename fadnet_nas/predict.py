@@ -47,9 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("right", help="right image, same size as the left")
     p.add_argument("--pfm", default=None, help="also write the raw disparity as PFM")
     p.add_argument("--png16", default=None, help="also write a KITTI-style uint16 PNG (disparity x 256)")
-    p.add_argument("--max-disp-colour", type=float, default=None,
+    p.add_argument("--max-disp-colour", type=cli.finite_positive_float, default=None,
                    help="disparity mapped to the top colour; default: the image's largest")
-    p.add_argument("--max-pixels", type=float, default=MAX_PIXELS,
+    p.add_argument("--max-pixels", type=cli.nonneg_float, default=MAX_PIXELS,
                    help="refuse to run the network on more pixels than this (padded size), since memory grows with "
                         "it (FADNet-S needs about 5 GB at 12 MP); 0 lifts the bound")
     return p

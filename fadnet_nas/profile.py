@@ -55,13 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", default=None,
                    help=f"E:D ratio pairs to fit on (default: {KERNEL_CALIBRATION} for the kernel model, "
                         f"{DEFAULT_CALIBRATION} for the roofline)")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=cli.positive_int, default=None,
                    help="torch threads to time with (default: torch's); the profile records it and is only valid so")
-    p.add_argument("--holdout", type=int, default=5, help="random held-out E:D pairs to measure and predict (0: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the held-out pairs")
-    p.add_argument("--warmup", type=int, default=3, help="untimed forwards per spec")
-    p.add_argument("--repeats", type=int, default=10, help="timed forwards per spec; the median is the point")
-    p.add_argument("--balance", type=float, default=None,
+    p.add_argument("--holdout", type=cli.nonneg_int, default=5, help="random held-out E:D pairs to measure and predict (0: none)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="seed of the held-out pairs")
+    p.add_argument("--warmup", type=cli.nonneg_int, default=3, help="untimed forwards per spec")
+    p.add_argument("--repeats", type=cli.positive_int, default=10, help="timed forwards per spec; the median is the point")
+    p.add_argument("--balance", type=cli.finite_positive_float, default=None,
                    help="fix the balance P/B (MACs per byte) instead of fitting it")
     p.add_argument("--fit-published", action="store_true",
                    help="instead of measuring: refit the built-in profiles from the FADNet++ paper's runtimes")
@@ -84,10 +84,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     missing = [opt for opt, value in (("--name", args.name), ("-o/--out", args.out)) if not value]
     if missing:
         raise UsageError(f"{', '.join(missing)}: required to measure a device (or use --fit-published)")
-    if args.repeats < 1 or args.warmup < 0 or args.holdout < 0:
-        raise UsageError("--repeats must be >= 1, --warmup and --holdout >= 0")
-    if args.balance is not None and not args.balance > 0:
-        raise UsageError(f"--balance: must be > 0, got {args.balance}")
     output_file(args.out)  # before measuring: an unwritable destination fails now
     device = resolve_device(args.device, profiles=False).torch_device
     runtime = check_runtime(args.backend, args.precision, device)
@@ -95,8 +91,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = resolve_spec(args.spec)
     kernel_level = args.model == "kernel" or (args.model == "auto" and runtime.backend == "eager")
     if args.threads is not None:
-        if args.threads < 1:
-            raise UsageError(f"--threads: must be at least 1, got {args.threads}")
         torch.set_num_threads(args.threads)
     calibration = parse_ratio_pairs(args.calibration or (KERNEL_CALIBRATION if kernel_level else DEFAULT_CALIBRATION))
     if len(calibration) < 2:

@@ -48,6 +48,9 @@ from .training import (
     train_front,
 )
 
+#: DataLoader worker processes: more than a machine has cores only thrashes it
+WORKERS = cli.int_range(0, 256)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.train", __doc__)
@@ -69,11 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--schedule", default=None,
                    help=f"schedule YAML file or built-in ({', '.join(BUILTIN)}); default: synthetic for synthetic data, else sceneflow")
     length = p.add_mutually_exclusive_group()
-    length.add_argument("--epochs", type=int, default=None,
+    length.add_argument("--epochs", type=cli.positive_int, default=None,
                         help="set every round to this many epochs (the lr decay is compressed in proportion)")
-    length.add_argument("--steps", type=int, default=None,
+    length.add_argument("--steps", type=cli.positive_int, default=None,
                         help="set every round to this many optimizer steps (the lr decay is compressed in proportion)")
-    p.add_argument("--batch-size", type=int, default=4, help="samples per step per process")
+    p.add_argument("--batch-size", type=cli.positive_int, default=4, help="samples per step per process")
     p.add_argument("--resume", action="store_true",
                    help="continue from <out>/last.pth exactly where it stopped (--front always does)")
     p.add_argument("--init", metavar="FILE", default=None,
@@ -84,9 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trust-checkpoint", action="store_true",
                    help="UNSAFE: let --resume and --init load a checkpoint that holds arbitrary Python objects "
                         "(loading such a file can run code); only for files whose source you trust")
-    p.add_argument("--seed", type=int, default=0, help="seed of data order, augmentation and initial weights")
-    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
-    p.add_argument("--val-samples", type=int, default=50, help="validation pairs scored after every epoch (0 = none)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, augmentation and initial weights")
+    p.add_argument("--workers", type=WORKERS, default=0, help="DataLoader worker processes (0: load in the training process)")
+    p.add_argument("--val-samples", type=cli.nonneg_int, default=50, help="validation pairs scored after every epoch (0 = none)")
     p.add_argument("--no-amp", action="store_true", help="disable mixed precision on CUDA")
     p.add_argument("--independent-jitter", action="store_true", help="colour-jitter the two views independently")
     return p
@@ -135,14 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     synthetic_only = all(dataset_entry(s.name).preset is not None for s in parse_data_spec(args.data))
     schedule = load_schedule(args.schedule or ("synthetic" if synthetic_only else "sceneflow"))
     if args.epochs is not None or args.steps is not None:
-        if (args.epochs or args.steps or 0) < 1:
-            raise UsageError("--epochs/--steps: must be at least 1")
         schedule = schedule.with_length(epochs=args.epochs, steps=args.steps)
     default_h, default_w = (128, 256) if synthetic_only else (384, 768)
     size = check_size(default_h if args.height is None else args.height, default_w if args.width is None else args.width,
                       exact=True)
-    if args.batch_size < 1:
-        raise UsageError("--batch-size: must be at least 1")
     if front:
         out = Path(args.out) if args.out else Path("runs") / safe_name(front.study, "study name")
     else:

@@ -40,4 +40,5 @@ def test_info_rejects_an_unavailable_device_in_one_line():
 
 def test_info_help_documents_defaults():
     result = run_cli("fadnet_nas.info", "--help")
-    assert result.returncode == 0 and "(default: 576)" in result.stdout and "--latency" in result.stdout
+    text = " ".join(result.stdout.split())  # (the ranges shown beside the defaults move the line breaks)
+    assert result.returncode == 0 and "[an integer in [1, 1048576]] (default: 576)" in text and "--latency" in text

@@ -6,8 +6,21 @@ and a ``main(argv) -> int``; it is run by :func:`run`, which turns a
 exit status, and Ctrl-C into exit status 130. Library code never imports this package.
 """
 
+from .numbers import (
+    Number,
+    finite_positive_float,
+    float_range,
+    fraction,
+    int_range,
+    nonneg_float,
+    nonneg_int,
+    pixels,
+    positive_int,
+    seed,
+)
 from .options import (
     Formatter,
+    Parser,
     Reporter,
     add_common_arguments,
     add_deprecated_alias,
@@ -20,6 +33,8 @@ from .options import (
 from .runner import VERBS, console, run
 
 __all__ = [
-    "VERBS", "Formatter", "Reporter", "add_common_arguments", "add_deprecated_alias", "add_export_arguments",
-    "add_runtime_arguments", "add_spec_argument", "console", "parse_size", "parser", "run",
+    "VERBS", "Formatter", "Number", "Parser", "Reporter", "add_common_arguments", "add_deprecated_alias",
+    "add_export_arguments", "add_runtime_arguments", "add_spec_argument", "console", "finite_positive_float",
+    "float_range", "fraction", "int_range", "nonneg_float", "nonneg_int", "parse_size", "parser", "pixels", "positive_int", "run",
+    "seed",
 ]

@@ -24,17 +24,36 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
-from ..errors import UsageError
+from ..errors import EXIT_BAD_INPUT, UsageError
+from .numbers import Number, pixels
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Shows defaults in --help and keeps the description's line breaks."""
+    """Shows each numeric option's range and every default in --help, and keeps the description's line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = super()._get_help_string(action)
+        if isinstance(action.type, Number) and text is not None:
+            default = " (default: %(default)s)"
+            head, tail = (text[: -len(default)], default) if text.endswith(default) else (text, "")
+            text = f"{head} [{action.type.describe()}]{tail}"
+        return text
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line, ``error: --option: problem``, and exit status 2,
+    like every other error of a command (``--help`` still shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        if message.startswith("argument "):
+            message = message[len("argument "):]
+        self.exit(EXIT_BAD_INPUT, f"error: {' '.join(message.split())}\n")
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(prog=prog, description=description, formatter_class=Formatter)
+    return Parser(prog=prog, description=description, formatter_class=Formatter)
 
 
 def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
@@ -81,8 +100,8 @@ def add_common_arguments(p: argparse.ArgumentParser, *, spec: bool | str = False
     if size is not None:
         height, width = size
         extra = f"; {size_help}" if size_help else ""
-        p.add_argument("--height", type=int, default=height, help="input height in pixels" + extra)
-        p.add_argument("--width", type=int, default=width, help="input width in pixels")
+        p.add_argument("--height", type=pixels, default=height, help="input height in pixels" + extra)
+        p.add_argument("--width", type=pixels, default=width, help="input width in pixels")
         p.add_argument("--size", action=_deprecated("--height H --width W", _size_from_text("--size")),
                        help=argparse.SUPPRESS)
     if device is not None:

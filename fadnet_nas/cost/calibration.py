@@ -44,6 +44,8 @@ def parse_ratio_pairs(text: str, option: str = "--calibration") -> list[tuple[in
             e, d = (int(v) for v in item.split(":"))
         except ValueError:
             raise UsageError(f"{option}: expected E:D pairs like 1:1,4:4, got {item!r}") from None
+        if e < 1 or d < 1:
+            raise UsageError(f"{option}: {item!r}: E and D must be at least 1")
         pairs.append((e, d))
     if not pairs:
         raise UsageError(f"{option}: no E:D pairs given")

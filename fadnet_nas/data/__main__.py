@@ -30,27 +30,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cli.add_common_arguments(p, size=(256, 512), size_help="of synthetic samples (synthetic data only)",
                              out="folder to write into (created if missing)", out_required=True, json_output=True)
-    p.add_argument("--count", type=int, default=4, help="number of samples to write")
+    p.add_argument("--count", type=cli.positive_int, default=4, help="number of samples to write")
     p.add_argument("--data", default="synthetic", metavar="NAME:PATH", help=DATA_HELP)
     p.add_argument("--split", default="train", choices=SPLITS, help="which split of the data set to preview")
-    p.add_argument("--max-disp", type=float, default=None, help="largest synthetic disparity in pixels; default min(width/4, 64)")
-    p.add_argument("--seed", type=int, default=0, help="synthetic seed: the same seed gives the same samples")
+    p.add_argument("--max-disp", type=cli.finite_positive_float, default=None,
+                   help="largest synthetic disparity in pixels; default min(width/4, 64)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="synthetic seed: the same seed gives the same samples")
     p.add_argument("--clean", action="store_true", help="synthetic views without the per-camera gain/bias/gamma/noise")
-    p.add_argument("--round", type=int, default=None, metavar="N",
+    p.add_argument("--round", type=cli.int_range(1, 4), default=None, metavar="N",
                    help="synthetic: the scenes of training round N (1-4) of the preset's curriculum; default: the last, "
                         "the one validated on")
     return top
 
 
 def _preview(args: argparse.Namespace) -> int:
-    if args.count < 1:
-        raise DataError(f"--count must be at least 1, got {args.count}")
-    if args.seed < 0:
-        raise DataError(f"--seed must be non-negative, got {args.seed}")
-    if args.round is not None and args.round < 1:
-        raise DataError(f"--round must be at least 1, got {args.round}")
     sources = parse_data_spec(args.data)
     preset = dataset_entry(sources[0].name).preset if len(sources) == 1 else None
+    if args.round is not None and preset is None:
+        raise DataError(f"--round: only for one synthetic data set, not --data {args.data}")
     overrides = {k: v for k, v in (("max_disp", args.max_disp), ("photometric", 0.0 if args.clean else None)) if v is not None}
     try:
         if preset is not None:  # the preset's scenes, with the options above applied to every stage

@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["onnx"], default="onnx", help="what to write")
     p.add_argument("--precision", choices=EXPORT_PRECISIONS, default="fp32",
                    help="the graph's float type (for TensorRT, export fp32 and let trtexec --fp16 choose)")
-    p.add_argument("--batch", type=int, default=1, help="batch size of the export")
+    p.add_argument("--batch", type=cli.positive_int, default=1, help="batch size of the export")
     p.add_argument("--no-verify", action="store_true", help="skip the ONNX Runtime check against PyTorch")
     return p
 
@@ -49,8 +49,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not onnxruntime_available():
         raise UsageError("--format onnx: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
-    if args.batch < 1:
-        raise UsageError(f"--batch: must be at least 1, got {args.batch}")
     spec = resolve_spec(args.spec)
     height, width = check_size(args.height, args.width, exact=True)
     output_file(args.out)

@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "Latency-constrained search over FADNet++ specs: minimises (EPE, latency_ms) with an Optuna\n"
                    "study, latency <= --budget-ms as a constraint, then exports best.yaml, the Pareto front as\n"
                    "named specs and pareto.png. View it live: optuna-dashboard sqlite:///studies/fadnet.db")
-    p.add_argument("--budget-ms", type=float, required=True, help="latency budget in milliseconds (batch 1)")
+    p.add_argument("--budget-ms", type=cli.finite_positive_float, required=True, help="latency budget in milliseconds (batch 1)")
     cli.add_common_arguments(p, size=(576, 960), size_help="the resolution latency is priced at (padded to multiples of 64)",
                              device="auto", profiles=True,
                              device_help="where latency comes from (a local device: measured here; a profile: predicted)",
@@ -74,11 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
                                  "measured the same way; a space's precision choices replace --precision)")
     p.add_argument("--space", default="ratio-pairs", metavar="FILE",
                    help="search-space file, or the name of a bundled one (ratio-pairs)")
-    p.add_argument("--trials", type=int, default=None,
+    p.add_argument("--trials", type=cli.positive_int, default=None,
                    help=f"finished trials the study should hold (all workers together; default {DEFAULT_TRIALS}, "
                         f"--quick {QUICK['trials']})")
-    p.add_argument("--timeout", type=float, default=None, metavar="S", help="stop starting trials after S seconds")
-    p.add_argument("--seed", type=int, default=0, help="sampler seed (the proxy training always uses seed 0)")
+    p.add_argument("--timeout", type=cli.finite_positive_float, default=None, metavar="S", help="stop starting trials after S seconds")
+    p.add_argument("--seed", type=cli.seed, default=0, help="sampler seed (the proxy training always uses seed 0)")
     p.add_argument("--sampler", choices=("auto", *SAMPLERS), default="auto",
                    help="auto (default): with the supernet, every pair that could meet the budget is scored (a grid over "
                         "the feasible pairs, fastest first: a score costs seconds), then tpe for any further --trials; "
@@ -91,26 +91,26 @@ def build_parser() -> argparse.ArgumentParser:
                         "from scratch for --proxy-steps (minutes each)")
     p.add_argument("--supernet-root", default=None, metavar="DIR",
                    help="where trained supernets are kept and looked for (default: <--out>/supernets)")
-    p.add_argument("--supernet-steps", type=int, default=SupernetSettings.steps,
+    p.add_argument("--supernet-steps", type=cli.positive_int, default=SupernetSettings.steps,
                    help=f"training steps of a new supernet, the four-round schedule scaled to them (default "
                         f"{SupernetSettings.steps})")
-    p.add_argument("--supernet-random", type=int, default=Sandwich.random_subnets,
+    p.add_argument("--supernet-random", type=cli.nonneg_int, default=Sandwich.random_subnets,
                    help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
-    p.add_argument("--supernet-distill", type=float, default=Sandwich.distill,
+    p.add_argument("--supernet-distill", type=cli.nonneg_float, default=Sandwich.distill,
                    help="weight of in-place distillation from the largest subnet (default 0: off)")
-    p.add_argument("--supernet-warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
+    p.add_argument("--supernet-warmup", type=cli.fraction, default=Sandwich.warmup, metavar="FRACTION",
                    help=f"fraction of the steps that train the largest subnet alone (default {Sandwich.warmup:g})")
     p.add_argument("--supernet-upper", choices=UPPERS, default=Sandwich.upper,
                    help=f"the largest subnet of each step: full width or a maximal covered pair (default {Sandwich.upper})")
-    p.add_argument("--supernet-input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
+    p.add_argument("--supernet-input-scaling", type=cli.nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g})")
     p.add_argument("--supernet-amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision of a supernet trained for the search: auto (fp16 on CUDA, fp32 on the CPU), "
                         "on (also bf16 on the CPU), off")
-    p.add_argument("--supernet-grad-clip", type=float, default=SupernetSettings.grad_clip, metavar="NORM",
+    p.add_argument("--supernet-grad-clip", type=cli.finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
                    help="clip each sandwich step's summed gradients to this total norm (default: none)")
-    p.add_argument("--supernet-val-samples", type=int, default=None, metavar="N",
+    p.add_argument("--supernet-val-samples", type=cli.positive_int, default=None, metavar="N",
                    help=f"validation pairs each candidate's supernet score is the EPE over (default {SCORE_SAMPLES}; "
                         "made once, kept in memory, about 1 MB a pair)")
     p.add_argument("--supernet-max", default=None, metavar="E,D",
@@ -121,23 +121,23 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "device, budget and resolution")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 4 trials, 4 proxy steps, 4 training / 2 validation samples")
-    p.add_argument("--proxy-steps", type=int, default=None,
+    p.add_argument("--proxy-steps", type=cli.positive_int, default=None,
                    help=f"training steps of the accuracy proxy, the four-round schedule scaled to them in its own "
                         f"proportions (default {DEFAULT_PROXY_STEPS})")
     p.add_argument("--proxy-device", default="auto", help="torch device the accuracy proxy trains on (auto, cpu, cuda:N)")
-    p.add_argument("--proxy-height", type=int, default=ProxyConfig.crop[0],
+    p.add_argument("--proxy-height", type=cli.pixels, default=ProxyConfig.crop[0],
                    help="height of the proxy's training crops and validation pairs (multiple of 64)")
-    p.add_argument("--proxy-width", type=int, default=ProxyConfig.crop[1],
+    p.add_argument("--proxy-width", type=cli.pixels, default=ProxyConfig.crop[1],
                    help="width of the proxy's training crops and validation pairs (multiple of 64)")
     p.add_argument("--proxy-data", default="synthetic", metavar="NAME[:PATH][,...]",
                    help="data the accuracy proxy trains and validates on (as train --data; default: the embedded "
                         "synthetic set)")
-    p.add_argument("--prune-factor", type=float, default=1.2,
+    p.add_argument("--prune-factor", type=cli.float_range(1.0), default=1.2,
                    help="candidates slower than this x budget are recorded (pruned) without training")
-    p.add_argument("--heartbeat-interval", type=int, default=10, help="seconds between a running trial's heartbeats")
-    p.add_argument("--grace-period", type=int, default=30,
+    p.add_argument("--heartbeat-interval", type=cli.positive_int, default=10, help="seconds between a running trial's heartbeats")
+    p.add_argument("--grace-period", type=cli.positive_int, default=30,
                    help="a trial without a heartbeat for this long is failed and its parameters retried")
-    p.add_argument("--max-failures", type=int, default=5,
+    p.add_argument("--max-failures", type=cli.nonneg_int, default=5,
                    help="stop after this many candidates in a row could not be scored (0: never)")
     p.add_argument("--no-published", action="store_true",
                    help="do not start a new study with the published variants that lie inside the space "
@@ -147,8 +147,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if not args.budget_ms > 0 or args.budget_ms == float("inf"):
-        raise UsageError(f"--budget-ms: must be a positive number of milliseconds, got {args.budget_ms:g}")
     check_size(args.height, args.width)
     space = load_space(resolve_space_path(args.space))
     base = load_spec(space.base)
@@ -164,12 +162,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid_points = math.prod(len(d.values()) for d in space.params.values()) * len(space.precisions or (None,))
     trials = args.trials or (QUICK["trials"] if args.quick else grid_points if sampler == "grid" else DEFAULT_TRIALS)
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
-    if trials < 1 or steps < 1 or args.supernet_steps < 1:
-        raise UsageError("--trials, --proxy-steps and --supernet-steps must be >= 1")
-    if args.supernet_val_samples is not None and args.supernet_val_samples < 1:
-        raise UsageError(f"--supernet-val-samples must be >= 1, not {args.supernet_val_samples}")
-    if args.supernet_grad_clip is not None and not args.supernet_grad_clip > 0:
-        raise UsageError(f"--supernet-grad-clip must be > 0, not {args.supernet_grad_clip:g}")
     try:  # a bad --proxy-data fails here, in one line, before the study opens
         build_dataset(args.proxy_data, "train")
     except DataError as exc:

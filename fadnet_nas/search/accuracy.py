@@ -153,6 +153,8 @@ def pairs_up_to(space: SearchSpace, base: Spec, limit: str, option: str) -> list
         e_max, d_max = (int(v) for v in limit.split(","))
     except ValueError:
         raise UsageError(f"{option}: {limit!r} is not E,D (two integers)") from None
+    if e_max < 1 or d_max < 1:
+        raise UsageError(f"{option}: {limit!r}: E and D must be at least 1")
     return [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
 
 

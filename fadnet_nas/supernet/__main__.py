@@ -38,39 +38,40 @@ def build_parser() -> argparse.ArgumentParser:
                              progress=True, json_output=True)
     p.add_argument("--space", default="ratio-pairs", metavar="FILE", help="search space whose pairs it covers (ratio-pairs)")
     cover = p.add_mutually_exclusive_group(required=True)
-    cover.add_argument("--budget-ms", type=float, help="cover the pairs of the space that could meet this latency on --target")
+    cover.add_argument("--budget-ms", type=cli.finite_positive_float,
+                       help="cover the pairs of the space that could meet this latency on --target")
     cover.add_argument("--max-ratios", metavar="E,D", help="cover every pair of the space up to E,D")
     p.add_argument("--target", default="agx",
                    help="device or profile --budget-ms is priced on (as search --device; default agx)")
     p.add_argument("--data", default="synthetic", help="training data (as train --data; default: the embedded synthetic set)")
     p.add_argument("--schedule", default="synthetic", help="schedule YAML file or built-in (default synthetic)")
-    p.add_argument("--steps", type=int, default=SupernetSettings.steps,
+    p.add_argument("--steps", type=cli.positive_int, default=SupernetSettings.steps,
                    help=f"optimizer steps in all, the schedule scaled to them (default {SupernetSettings.steps})")
-    p.add_argument("--train-height", type=int, default=SupernetSettings.crop[0], help="training crop height")
-    p.add_argument("--train-width", type=int, default=SupernetSettings.crop[1], help="training crop width")
-    p.add_argument("--batch-size", type=int, default=SupernetSettings.batch_size, help="samples per step per process")
-    p.add_argument("--random-subnets", type=int, default=Sandwich.random_subnets,
+    p.add_argument("--train-height", type=cli.pixels, default=SupernetSettings.crop[0], help="training crop height")
+    p.add_argument("--train-width", type=cli.pixels, default=SupernetSettings.crop[1], help="training crop width")
+    p.add_argument("--batch-size", type=cli.positive_int, default=SupernetSettings.batch_size, help="samples per step per process")
+    p.add_argument("--random-subnets", type=cli.nonneg_int, default=Sandwich.random_subnets,
                    help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
-    p.add_argument("--distill", type=float, default=Sandwich.distill,
+    p.add_argument("--distill", type=cli.nonneg_float, default=Sandwich.distill,
                    help="weight of in-place distillation from the largest subnet's prediction (default 0: off)")
-    p.add_argument("--warmup", type=float, default=Sandwich.warmup, metavar="FRACTION",
+    p.add_argument("--warmup", type=cli.fraction, default=Sandwich.warmup, metavar="FRACTION",
                    help="fraction of the steps, from the start, that train the largest subnet alone (default "
                         f"{Sandwich.warmup:g})")
     p.add_argument("--upper", choices=UPPERS, default=Sandwich.upper,
                    help="the largest subnet of each step: the supernet's full width, or a maximal covered pair "
                         f"(default {Sandwich.upper})")
-    p.add_argument("--input-scaling", type=float, default=SupernetSettings.input_scaling, metavar="P",
+    p.add_argument("--input-scaling", type=cli.nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P "
                         f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
-    p.add_argument("--grad-clip", type=float, default=SupernetSettings.grad_clip, metavar="NORM",
+    p.add_argument("--grad-clip", type=cli.finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
                    help="clip each step's summed gradients to this total norm (default: none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of data order, subnet draws and initial weights")
+    p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, subnet draws and initial weights")
     p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
                    help="after training, score these specs (files or variant names) as the search would")
-    p.add_argument("--score-samples", type=int, default=SCORE_SAMPLES, metavar="N",
+    p.add_argument("--score-samples", type=cli.positive_int, default=SCORE_SAMPLES, metavar="N",
                    help=f"validation pairs each --score is the EPE over (default {SCORE_SAMPLES}, as the search)")
     return p
 
@@ -81,8 +82,6 @@ def _pairs(args: argparse.Namespace) -> tuple[list[tuple[int, int]], object]:
     if args.max_ratios:
         pairs = pairs_up_to(space, base, args.max_ratios, "--max-ratios")
     else:
-        if not args.budget_ms > 0:
-            raise UsageError(f"--budget-ms: must be a positive number of milliseconds, got {args.budget_ms:g}")
         pairs = supernet_pairs(space, base, resolve_device(args.target, option="--target"), args.budget_ms,
                                args.height, args.width)
     if not pairs:
@@ -94,12 +93,6 @@ def _pairs(args: argparse.Namespace) -> tuple[list[tuple[int, int]], object]:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     crop = check_size(args.train_height, args.train_width, "--train-height/--train-width", exact=True)
-    if args.steps < 1 or args.batch_size < 1 or args.random_subnets < 0 or args.distill < 0:
-        raise UsageError("--steps and --batch-size must be >= 1, --random-subnets and --distill >= 0")
-    if args.grad_clip is not None and not args.grad_clip > 0:
-        raise UsageError(f"--grad-clip must be > 0, not {args.grad_clip:g}")
-    if args.score_samples < 1:
-        raise UsageError(f"--score-samples must be >= 1, not {args.score_samples}")
     specs = [resolve_spec(name) for name in args.score.split(",")] if args.score else []
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,

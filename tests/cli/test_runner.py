@@ -54,3 +54,14 @@ def test_python_m_fadnet_nas_lists_and_runs_the_verbs():
     info = run_cli("fadnet_nas", "info", "--spec", "fadnet-t", "--height", "64", "--width", "128", "--json")
     assert info.returncode == 0, info.stderr
     assert json.loads(info.stdout)["run_input"] == [64, 128]
+
+
+def test_a_usage_error_is_one_line_and_its_status_is_returned(capsys):
+    from fadnet_nas import info
+
+    assert run(info.main, ["--spec", "fadnet-t", "--repeats", "many"]) == 2
+    assert capsys.readouterr().err == "error: --repeats: expected an integer, got 'many'\n"
+    assert run(info.main, []) == 2
+    assert capsys.readouterr().err == "error: the following arguments are required: --spec\n"
+    assert run(info.main, ["--help"]) == 0
+    assert "usage: python -m fadnet_nas.info" in capsys.readouterr().out

@@ -157,7 +157,8 @@ def test_preview_cli_help_documents_defaults() -> None:
     assert result.returncode == 0
     for option in ("--out", "--count", "--height", "--width", "--seed", "--data"):
         assert option in result.stdout
-    assert "(default: 4)" in result.stdout and "(default: 512)" in result.stdout
+    text = " ".join(result.stdout.split())  # (the ranges shown beside the defaults move the line breaks)
+    assert "[an integer >= 1] (default: 4)" in text and "(default: 512)" in text
 
 
 def test_the_difficulty_knobs_at_one_give_the_flyingthings_samples_and_zero_photometric_the_clean_views() -> None:

@@ -184,8 +184,8 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
     assert not (tmp_path / "x.db").exists()
 
 
-@pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip must be > 0"),
-                                                      ("--supernet-val-samples", "0", "--supernet-val-samples must be >= 1")])
+@pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip: must be greater than 0"),
+                                                      ("--supernet-val-samples", "0", "--supernet-val-samples: must be at least 1")])
 def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, message):
     proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", flag, value,
                            "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)

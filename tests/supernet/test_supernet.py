@@ -358,4 +358,4 @@ def test_supernet_command_trains_resumes_and_scores(tmp_path, capsys):
     assert fadnet_nas.cli.run(supernet_main, [*args[:-1], "fadnet-s"]) == 2
     assert "is not a subnet of the supernet" in capsys.readouterr().err
     assert fadnet_nas.cli.run(supernet_main, [*args[:-3], "0", "--score", "fadnet-t"]) == 2
-    assert "--score-samples must be >= 1" in capsys.readouterr().err
+    assert "--score-samples: must be at least 1, got 0" in capsys.readouterr().err
