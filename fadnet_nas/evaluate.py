@@ -19,7 +19,7 @@ from .cost import resolve_device
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .deploy.runtime import DEFAULT_RUNTIME, check_runtime, prepare
 from .errors import EXIT_OK
-from .evaluation import evaluate, format_results
+from .evaluation import evaluate, format_results, require_scored_pixels
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
 
@@ -61,8 +61,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for source in sources:
         split = args.split if args.split != "auto" else dataset_entry(source.name).eval_split
         dataset = build_dataset([source], split, EvalTransform(mode=args.eval_mode), SyntheticConfig(h, w))
-        results.append(evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction,
-                                args.max_samples, progress=not (args.json or args.no_progress)))
+        result = evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction, args.max_samples,
+                          progress=not (args.json or args.no_progress))
+        results.append(require_scored_pixels(result, spec.max_disp))  # (NaN metrics would read as a score)
     report = cli.Reporter(args.json)
     if runtime != DEFAULT_RUNTIME:
         report.say(f"run with --backend {runtime.backend} --precision {runtime.precision}")

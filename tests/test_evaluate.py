@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -52,3 +53,38 @@ def test_max_samples_must_be_positive(nan_weights, count):
 def test_size_errors_name_the_option_that_was_given(nan_weights, args, message):
     result = run_cli("fadnet_nas.evaluate", *nan_weights, *args)
     assert result.returncode == 2 and result.stderr.strip().splitlines()[-1].startswith(message), result.stderr
+
+
+@pytest.mark.parametrize("value, message", [
+    (float("nan"), "sceneflow: no pixel of the pairs scored has valid ground truth below max_disp 192; nothing to score"),
+    (float("inf"), "sceneflow: no pixel of the pairs scored has valid ground truth below max_disp 192"),
+    (500.0, "sceneflow: no pixel of the pairs scored has valid ground truth below max_disp 192"),  # SceneFlow drops >= max_disp
+    (-3.0, "pixel(s) of negative disparity (down to -3)"),
+])
+def test_ground_truth_with_nothing_to_score_is_one_line_exit_2_not_nan(tmp_path, nan_weights, value, message, capsys):
+    from fadnet_nas import cli, evaluate
+
+    from .data.test_readers import make_sceneflow
+
+    make_sceneflow(tmp_path / "sf")
+    for pfm in (tmp_path / "sf").rglob("*.pfm"):
+        fadnet_nas.data.write_pfm(pfm, np.full((8, 12), value, np.float32))
+    status = cli.run(evaluate.main, [*nan_weights, "--data", f"sceneflow:{tmp_path / 'sf'}", "--split", "all", "--json",
+                                     "--no-progress"])
+    out, err = capsys.readouterr()
+    assert status == 2 and out == "" and err.count("\n") == 1 and message in err, err
+
+
+def test_a_data_set_that_calls_nan_ground_truth_valid_is_refused():
+    from fadnet_nas.errors import DataError
+    from fadnet_nas.evaluation import evaluate
+
+    class Zero(torch.nn.Module):
+        def forward(self, left, right):
+            return torch.zeros(left.shape[0], 1, *left.shape[2:])
+
+    sample = {"left": torch.zeros(3, 64, 64), "right": torch.zeros(3, 64, 64), "name": "odd/0",
+              "disparity": torch.full((1, 64, 64), float("nan")), "valid": torch.ones(1, 64, 64, dtype=torch.bool)}
+    sample["nonocc"] = sample["valid"]
+    with pytest.raises(DataError, match="sample odd/0: its valid ground truth holds NaN"):
+        evaluate(Zero(), [sample], "custom")

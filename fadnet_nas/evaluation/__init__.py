@@ -8,11 +8,11 @@
 
 from .baseline import ConstantDisparity, ConstantGuess, constant_guess
 from .metrics import MetricAccumulator, StereoMetrics, bad, d1_all, epe, rms, stereo_metrics
-from .scoring import EvaluationResult, evaluate, format_results
+from .scoring import EvaluationResult, evaluate, format_results, require_scored_pixels
 from .visualize import colorize_disparity, write_png
 
 __all__ = [
     "ConstantDisparity", "ConstantGuess", "EvaluationResult", "MetricAccumulator", "StereoMetrics", "bad",
-    "colorize_disparity", "constant_guess", "d1_all", "epe", "evaluate", "format_results", "rms", "stereo_metrics",
-    "write_png",
+    "colorize_disparity", "constant_guess", "d1_all", "epe", "evaluate", "format_results", "require_scored_pixels", "rms",
+    "stereo_metrics", "write_png",
 ]

@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from ..data import DATASETS
+from ..errors import DataError
 from .metrics import MetricAccumulator, Reduction, StereoMetrics
 
 
@@ -62,12 +63,26 @@ def evaluate(model: nn.Module, dataset: Dataset, name: str = "synthetic", device
                 left, right = batch["left"].to(device), batch["right"].to(device)
                 pred = model(left, right).float().cpu()
                 gt = batch["disparity"]
+                if (batch["valid"] & ~(torch.isfinite(gt) & (gt >= 0))).any():  # NaN, inf or negative where it claims valid ground truth
+                    raise DataError(f"{name}: sample {batch['name'][0]}: its valid ground truth holds NaN, infinite or "
+                                    "negative disparities")
                 keep = gt < max_disp if cap else torch.ones_like(gt, dtype=torch.bool)
                 every.update(pred, gt, batch["valid"] & keep)
                 nonocc.update(pred, gt, batch["nonocc"] & keep)
     finally:
         model.train(was_training)
     return EvaluationResult(name, every.compute(), nonocc.compute(), metric, pixels)
+
+
+def require_scored_pixels(result: EvaluationResult, max_disp: float) -> EvaluationResult:
+    """``result``, or a :class:`~fadnet_nas.errors.DataError` when it scored no pixel (its metrics are NaN then)."""
+    entry = DATASETS.get(result.name)
+    below = f" below max_disp {max_disp:g}" if entry is not None and entry.cap_max_disp else ""
+    for what, metrics in (("valid ground truth", result.all), ("non-occluded valid ground truth", result.noc)):
+        if metrics.num_pixels == 0:
+            raise DataError(f"{result.name}: no pixel of the pairs scored has {what}{below}; nothing to score (is the "
+                            "ground truth all invalid, NaN or another data set's?)")
+    return result
 
 
 def format_results(results: list[EvaluationResult]) -> str:
