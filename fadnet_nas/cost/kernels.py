@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..errors import ProfileError
+from ..files import Fields
 from .dispatch import TorchDispatchMode, op_name, returns_an_input, tensors_in
 
 CONV_KINDS = ("conv", "deconv")
@@ -231,16 +233,51 @@ class KernelPredictor:
                 "kinds": {kind: [float(c) for c in coef] for kind, coef in self.kinds.items()}}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> KernelPredictor:
-        predictor = cls(min_samples=int(data.get("min_samples", 4)))
-        for row in data.get("groups", []):
-            group = tuple(row["group"])
-            predictor.groups[group] = [float(c) for c in row["coef"]]
-            predictor.floors[group] = float(row.get("floor_s", 0.0))
-        for row in data.get("floors", []):
-            predictor.floors[tuple(row["group"])] = float(row["floor_s"])
-        predictor.kinds = {str(k): [float(c) for c in v] for k, v in data.get("kinds", {}).items()}
+    def from_dict(cls, data: Any, fields: Fields | None = None) -> KernelPredictor:
+        """The predictor ``to_dict`` wrote, every field checked (errors name the file and the field: ``fields``)."""
+        fields = fields or Fields("<kernel predictor>", error=ProfileError)
+        fields.mapping(data, ("min_samples", "groups", "floors", "kinds"), required=("kinds",))
+        predictor = cls(min_samples=fields.integer("min_samples", data.get("min_samples", 4)))
+        for i, row in enumerate(fields.sequence("groups", data.get("groups") or [])):
+            at = fields.at(f"groups[{i}]")
+            at.mapping(row, ("group", "coef", "floor_s"), required=("group", "coef"))
+            group = _group(at, row["group"])
+            predictor.groups[group] = _coefficients(at, "coef", row["coef"], _columns(group[0], pooled=False))
+            predictor.floors[group] = at.number("floor_s", row.get("floor_s", 0.0), minimum=0.0)
+        for i, row in enumerate(fields.sequence("floors", data.get("floors") or [])):
+            at = fields.at(f"floors[{i}]")
+            at.mapping(row, ("group", "floor_s"), required=("group", "floor_s"))
+            predictor.floors[_group(at, row["group"])] = at.number("floor_s", row["floor_s"], minimum=0.0)
+        kinds = data["kinds"]
+        if not isinstance(kinds, dict):
+            raise fields.fail("kinds", f"expected a mapping of kernel kind: coefficients, got a {type(kinds).__name__}")
+        for kind, coef in kinds.items():
+            predictor.kinds[str(kind)] = _coefficients(fields.at("kinds"), str(kind), coef, _columns(str(kind), pooled=True))
+        missing = [kind for kind in CONV_KINDS if kind not in predictor.kinds]
+        if missing:  # every forward of the network runs both: a profile without them cannot price one
+            raise fields.fail("kinds", f"has no predictor of {', '.join(map(repr, missing))} kernels, which every "
+                                       "FADNet++ forward runs")
         return predictor
+
+
+def _columns(kind: str, pooled: bool) -> int:
+    """How many coefficients a predictor of ``kind`` has (the columns of :func:`_design`)."""
+    return (3 if pooled else 5) if kind in CONV_KINDS else 2
+
+
+def _group(fields: Fields, value: Any) -> tuple:
+    values = fields.sequence("group", value, what="a list: the kernel kind, then its fixed shape")
+    if not values or not isinstance(values[0], str) or any(
+            isinstance(v, bool) or not isinstance(v, (int, str)) for v in values):
+        raise fields.fail("group", f"expected the kernel kind then integers and a dtype name, got {value!r}")
+    if values[0] in CONV_KINDS and (len(values) != 6 or not all(isinstance(v, int) for v in values[1:5])):
+        raise fields.fail("group", f"a {values[0]} group is [kind, kernel, stride, height, width, dtype], got {value!r}")
+    return tuple(values)
+
+
+def _coefficients(fields: Fields, key: str, value: Any, count: int) -> list[float]:
+    values = fields.sequence(key, value, length=count, what=f"a list of {count} coefficients")
+    return [fields.number(f"{key}[{i}]", v) for i, v in enumerate(values)]
 
 
 @dataclass
@@ -274,8 +311,17 @@ class KernelLatencyModel:
                 "predictor": self.predictor.to_dict()}
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> KernelLatencyModel:
-        return cls(KernelPredictor.from_dict(data["predictor"]), float(data["scale"]), float(data["overhead_ms_per_op"]))
+    def from_dict(cls, data: Any, fields: Fields | None = None) -> KernelLatencyModel:
+        """The model ``to_dict`` wrote, every field checked: a scale > 0, an overhead >= 0, finite coefficients of
+        the documented count, a ``kinds`` mapping with the convolutions (errors name the file and the field)."""
+        fields = fields or Fields("<kernel model>", error=ProfileError)
+        fields.mapping(data, ("kind", "scale", "overhead_ms_per_op", "predictor", "height", "width"),
+                       required=("scale", "overhead_ms_per_op", "predictor"))
+        if data.get("kind", "kernel-level") != "kernel-level":
+            raise fields.fail("kind", f"expected 'kernel-level', got {data['kind']!r}")
+        return cls(KernelPredictor.from_dict(data["predictor"], fields.at("predictor")),
+                   fields.number("scale", data["scale"], positive=True),
+                   fields.number("overhead_ms_per_op", data["overhead_ms_per_op"], minimum=0.0))
 
 
 def spec_kernels_of(spec: Any, height: int, width: int, precision: str = "fp32") -> Recording:

@@ -251,8 +251,15 @@ class DeviceProfile:
         if self.kernel_model is not None:
             from .kernels import spec_kernels_of
 
-            return self.kernel_model.predict_ms(spec_kernels_of(spec, height, width, self.precision))
-        return self.model.predict_costs_ms(costs or spec_costs(spec, height, width))
+            value = self.kernel_model.predict_ms(spec_kernels_of(spec, height, width, self.precision))
+        else:
+            value = self.model.predict_costs_ms(costs or spec_costs(spec, height, width))
+        if not (math.isfinite(value) and value > 0):  # the fields are checked when loaded; their sum must be a time too
+            model = "kernel_model" if self.kernel_model is not None else "model"
+            raise ProfileError(f"{self.path or f'built-in profile {self.name!r}'}: {model}: predicts {value} ms for "
+                               f"{spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) at {height}x{width}, not a "
+                               "latency; measure the device again with python -m fadnet_nas.profile")
+        return value
 
     def require_runtime(self, runtime: Any) -> None:
         """Refuse to predict for another backend or precision than the points were measured with."""
@@ -399,12 +406,10 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
     if data.get("kernel_model") is not None:
         from .kernels import KernelLatencyModel
 
-        raw = data["kernel_model"]
-        try:
-            kernel_model = KernelLatencyModel.from_dict(raw)
-            kernel_size = (int(raw["height"]), int(raw["width"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise fields.fail("kernel_model", f"malformed kernel-level model ({type(exc).__name__}: {exc})") from None
+        raw, at = data["kernel_model"], fields.at("kernel_model")
+        kernel_model = KernelLatencyModel.from_dict(raw, at)
+        kernel_size = (at.integer("height", at.present(raw, "height"), maximum=MAX_INPUT_SIZE),
+                       at.integer("width", at.present(raw, "width"), maximum=MAX_INPUT_SIZE))
     return DeviceProfile(name, description, model, tuple(points), loo, fit_errors, tuple(holdout), created_by,
                          dict(datasheet), backend=backend, precision=precision, kernel_model=kernel_model,
                          kernel_size=kernel_size)
