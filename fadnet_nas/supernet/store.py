@@ -22,11 +22,15 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from ..data import train_and_val
-from ..errors import CheckpointError, TrainingError, UsageError
-from ..files import atomic_write_text
+from ..errors import CheckpointError, SpecError, TrainingError, UsageError
+from ..files import Fields, atomic_write_text
 from ..model.checkpoint import read_checkpoint
-from ..spec import Spec, spec_from_dict
+from ..spec import SIZE_MULTIPLE, Spec, spec_from_dict
+from ..spec.space import MAX_RATIO
+from ..spec.spec import MAX_INPUT_SIZE
 from ..training import TRAINING_REVISION, TrainConfig, load_schedule
 from ..training.schedule import Schedule, scaled_schedule
 from .scoring import CachedDataset, SupernetScorer, calibration_batches
@@ -107,15 +111,53 @@ class SupernetSettings:
                 "hash": self.content_hash}
 
 
-def settings_from_dict(data: dict[str, Any], source: str) -> SupernetSettings:
-    sandwich = {"upper": "widest", **data["sandwich"]}  # written before the sandwich had an upper: full width
+def settings_from_dict(data: Any, source: str) -> SupernetSettings:
+    """The settings a manifest records, every field checked (a :class:`CheckpointError` naming ``source``, the
+    manifest, and the field: ``settings.pairs``, ``settings.crop`` ...)."""
+    fields = Fields(source, "settings.", error=CheckpointError)
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{source}: settings: expected a mapping, got {type(data).__name__}")
+    for key in ("base", "pairs", "data", "schedule", "steps", "crop", "batch_size", "train_samples", "val_samples",
+                "calibration_batches", "seed", "sandwich"):
+        fields.present(data, key)
+    try:
+        base = spec_from_dict(data["base"], source=f"{source}: settings.base")
+    except SpecError as exc:
+        raise CheckpointError(str(exc)) from None
+    raw_pairs = fields.sequence("pairs", data["pairs"], what="a list of [encoder_ratio, decoder_ratio] pairs")
+    if not raw_pairs:
+        raise fields.fail("pairs", "covers no (encoder_ratio, decoder_ratio) pair")
+    pairs = []
+    for i, pair in enumerate(raw_pairs):
+        e, d = fields.sequence(f"pairs[{i}]", pair, length=2, what="[encoder_ratio, decoder_ratio]")
+        pairs.append((fields.integer(f"pairs[{i}][0]", e, maximum=MAX_RATIO),
+                      fields.integer(f"pairs[{i}][1]", d, maximum=MAX_RATIO)))
+    crop = tuple(fields.integer(f"crop[{i}]", v, maximum=MAX_INPUT_SIZE)
+                 for i, v in enumerate(fields.sequence("crop", data["crop"], length=2, what="[height, width]")))
+    if any(v % SIZE_MULTIPLE for v in crop):
+        raise fields.fail("crop", f"must be multiples of {SIZE_MULTIPLE}, got {list(crop)}")
+    steps = None if data["steps"] is None else fields.integer("steps", data["steps"])
+    at = fields.at("sandwich")
+    sandwich = at.mapping(data["sandwich"], ("random_subnets", "distill", "warmup", "upper"))
+    try:  # written before the sandwich had an upper: full width
+        sandwich = Sandwich(**{"upper": "widest", **sandwich})
+    except (TrainingError, TypeError) as exc:
+        raise fields.fail("sandwich", str(exc)) from None
+    grad_clip = data.get("grad_clip")
+    amp = data.get("amp")
+    if amp is not None:
+        fields.boolean("amp", amp)
     return SupernetSettings(
-        base=spec_from_dict(data["base"], source=f"{source}: base"), pairs=tuple(tuple(p) for p in data["pairs"]),
-        data=data["data"], schedule=data["schedule"], steps=data["steps"], crop=tuple(data["crop"]),
-        batch_size=data["batch_size"], train_samples=data["train_samples"], val_samples=data["val_samples"],
-        calibration_batches=data["calibration_batches"], seed=data["seed"], sandwich=Sandwich(**sandwich),
-        training_revision=data.get("training_revision", 1), input_scaling=data.get("input_scaling", 0.0),
-        amp=data.get("amp"), grad_clip=data.get("grad_clip"))
+        base=base, pairs=tuple(pairs), data=fields.string("data", data["data"]),
+        schedule=fields.string("schedule", data["schedule"]), steps=steps, crop=crop,
+        batch_size=fields.integer("batch_size", data["batch_size"]),
+        train_samples=fields.integer("train_samples", data["train_samples"]),
+        val_samples=fields.integer("val_samples", data["val_samples"]),
+        calibration_batches=fields.integer("calibration_batches", data["calibration_batches"], minimum=0),
+        seed=fields.integer("seed", data["seed"], minimum=0), sandwich=sandwich,
+        training_revision=fields.integer("training_revision", data.get("training_revision", 1)),
+        input_scaling=fields.number("input_scaling", data.get("input_scaling", 0.0), minimum=0.0), amp=amp,
+        grad_clip=None if grad_clip is None else fields.number("grad_clip", grad_clip, positive=True))
 
 
 def datasets(settings: SupernetSettings, val_samples: int | None = None):  # noqa: ANN201 - (train, val) torch data sets
@@ -145,6 +187,10 @@ class TrainedSupernet:
         except (KeyError, RuntimeError) as exc:
             raise CheckpointError(f"{self.folder / 'final.pth'}: does not hold this supernet's weights "
                                   f"({str(exc).splitlines()[0]})") from None
+        for name, tensor in net.state_dict().items():  # every subnet slices these: a NaN would fail every trial
+            if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+                raise CheckpointError(f"{self.folder / 'final.pth'}: state_dict.{name}: holds NaN or infinite values, so "
+                                      f"no subnet of this supernet can be scored; delete {self.folder} to train it again")
         return net.to(device).eval()
 
     def scorer(self, device: str = "cpu", val_samples: int | None = None) -> SupernetScorer:
@@ -154,9 +200,10 @@ class TrainedSupernet:
         count = s.val_samples if val_samples is None else val_samples
         if count < 1:
             raise UsageError(f"a supernet's scores need >= 1 validation pair, not {count}")
+        net = self.load(device)  # first: broken weights fail before any data is made
         train, val = datasets(s, count)
         calibration = calibration_batches(train, s.crop, s.calibration_batches, s.batch_size, s.seed)
-        return SupernetScorer(self.load(device), CachedDataset(val), calibration, s.data.split(":")[0], device, count)
+        return SupernetScorer(net, CachedDataset(val), calibration, s.data.split(":")[0], device, count)
 
 
 def open_trained(folder: str | Path) -> TrainedSupernet:
@@ -167,9 +214,11 @@ def open_trained(folder: str | Path) -> TrainedSupernet:
         raise CheckpointError(f"{folder}: not a finished supernet (no {MANIFEST}; train one with python -m fadnet_nas.supernet)")
     try:
         manifest = json.loads(path.read_text())
-        settings = settings_from_dict(manifest["settings"], str(path))
-    except (ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a supernet manifest ({type(exc).__name__}: {exc})") from None
+    if not isinstance(manifest, dict) or "settings" not in manifest:
+        raise CheckpointError(f"{path}: settings: missing (not a supernet manifest)")
+    settings = settings_from_dict(manifest["settings"], str(path))
     return TrainedSupernet(folder, settings, manifest)
 
 
