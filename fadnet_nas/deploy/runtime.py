@@ -28,6 +28,10 @@ from __future__ import annotations
 import contextlib
 import copy
 import ctypes
+import functools
+import os
+import shutil
+import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -77,13 +81,49 @@ def onnxruntime_available() -> bool:
     return True
 
 
+def compiler_problem(cxx: str | None = None) -> str | None:
+    """Why the C++ compiler ``torch.compile`` would use (``cxx``, default ``$CXX``, else ``g++``: Inductor's own
+    rule) cannot build its code, or None when it compiles a small library."""
+    name = cxx or os.environ.get("CXX") or "g++"
+    return _compiler_problem(name, shutil.which(name))
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_problem(name: str, path: str | None) -> str | None:
+    where = f"CXX={name}" if os.environ.get("CXX") else f"{name} (the default; set CXX to choose another)"
+    if path is None:
+        return f"{where} is not found" + ("" if os.sep in name else " on PATH")
+    with tempfile.TemporaryDirectory(prefix="fadnet-cxx-") as folder:
+        source, library = Path(folder) / "probe.cpp", Path(folder) / "probe.so"
+        source.write_text("extern \"C\" int fadnet_probe(int x) { return x + 1; }\n")
+        try:
+            result = subprocess.run([path, "-shared", "-fPIC", str(source), "-o", str(library)], capture_output=True,
+                                    text=True, timeout=120)
+        except (OSError, subprocess.SubprocessError) as exc:
+            return f"{where} cannot be run ({exc})"
+        if result.returncode != 0 or not library.is_file():
+            last = (result.stderr.strip().splitlines() or [f"exit status {result.returncode}"])[-1]
+            return f"{where} does not compile C++ ({last})"
+    return None
+
+
 def check_runtime(backend: str = "eager", precision: str = "fp32", device: torch.device | str | None = None) -> Runtime:
-    """Validate a ``--backend``/``--precision`` pair for ``device``; one-line errors name the option."""
+    """Validate a ``--backend``/``--precision`` pair for ``device``; one-line errors name the option.
+
+    ``compiled`` needs a working C++ compiler (Inductor generates and builds C++ for the CPU): without one it is
+    refused here, in one line, rather than falling back to ``eager`` (a latency measured or predicted for one
+    backend must not be another's).
+    """
     if backend not in BACKENDS:
         raise UsageError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
     if precision not in PRECISIONS:
         raise UsageError(f"--precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
     device = torch.device(device) if device is not None else None
+    if backend == "compiled":
+        problem = compiler_problem()
+        if problem:
+            raise UsageError(f"--backend compiled: torch.compile builds C++ and needs a C++ compiler, but {problem}; "
+                             "install g++ or set CXX to a compiler, or choose --backend eager (or onnxruntime)")
     if backend == "onnxruntime":
         if not onnxruntime_available():
             raise UsageError("--backend onnxruntime: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
