@@ -16,9 +16,10 @@ from collections.abc import Sequence
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .deploy.runtime import DEFAULT_RUNTIME, check_runtime, prepare
-from .errors import EXIT_OK
+from .errors import EXIT_OK, UsageError
 from .evaluation import evaluate, format_results, require_scored_pixels
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
@@ -55,6 +56,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     device = resolve_device(args.device, profiles=False).torch_device
     h, w = check_size(args.height, args.width, size_option, exact=True)
     sources = parse_data_spec(args.data)
+    synthetic = any(dataset_entry(s.name).preset is not None for s in sources)
+    # other data come in their files' own sizes, known only when read: the weights at least must fit
+    problem = memory_problem(spec, *((h, w) if synthetic else (64, 64)), 1, device, "scoring")
+    if problem:
+        raise UsageError(f"{size_option if synthetic else '--spec'}: {problem}")
     runtime = check_runtime(args.backend, args.precision, device)
     model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     results = []

@@ -20,9 +20,10 @@ import torch
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .cost.summary import format_summary, summarize
 from .deploy.runtime import check_runtime
-from .errors import EXIT_OK
+from .errors import EXIT_OK, UsageError
 from .spec import check_size, dumps_spec, resolve_spec
 
 
@@ -45,6 +46,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     spec = resolve_spec(args.spec)
     check_size(args.height, args.width)
     target = resolve_device(args.device) if args.latency else None
+    if target is not None and not target.is_profile:
+        problem = memory_problem(spec, args.height, args.width, 1, target.torch_device, "measuring the latency")
+        if problem:
+            raise UsageError(f"--height/--width: {problem}; measure at a smaller size, or predict it with a device "
+                             "profile (--device agx, or a profile .yaml)")
     runtime = check_runtime(args.backend, args.precision, target.torch_device if target else None)
     info = summarize(spec, args.height, args.width, target, args.warmup, args.repeats, spec_source=args.spec,
                      runtime=runtime)

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .data import write_pfm
 from .data.decode import read_rgb
 from .deploy.runtime import check_runtime, prepare
@@ -75,6 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"{args.left}: running at {run_w}x{run_h} is {run_h * run_w / 1e6:.1f} MP, more than --max-pixels "
                          f"{args.max_pixels / 1e6:.1f} MP; run smaller with --height/--width, or lift the bound with "
                          "--max-pixels 0")
+    problem = memory_problem(spec, run_h, run_w, 1, device, "running the network")
+    if problem:
+        raise UsageError(f"{args.left}: {problem}; run smaller with --height/--width")
     runtime = check_runtime(args.backend, args.precision, device)
     model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     disparity = predict_pair(model, left, right, device, size)

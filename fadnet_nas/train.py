@@ -30,6 +30,7 @@ from torch.utils.data import Dataset
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from .files.names import output_folder, safe_name
@@ -155,6 +156,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     device = _device(args.device, local_rank)
+    for variant in front.variants if front else [spec]:
+        problem = memory_problem(variant, *size, args.batch_size, device, "training")
+        if problem:
+            raise UsageError(f"--height/--width/--batch-size: {problem}; train on smaller crops or batches")
     if world_size > 1:
         if device.startswith("cuda"):
             torch.cuda.set_device(torch.device(device))

@@ -13,6 +13,7 @@ fvcore traces the model with TorchScript, which PyTorch has deprecated; when tha
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections import Counter
 from dataclasses import dataclass, field
@@ -99,6 +100,27 @@ def flop_counter_macs(model: nn.Module, height: int, width: int, device: torch.d
         model.train(was_training)
     by_operator = {str(op).split(".")[-1]: int(v) // 2 for op, v in counter.get_flop_counts()["Global"].items()}
     return ComputeReport(int(counter.get_total_flops()) // 2, by_operator, "FlopCounterMode")
+
+
+#: fvcore's names of the operators that have MACs, for the count from shapes
+_FVCORE_NAMES = {"conv2d": "conv", "convolution": "conv", "conv_transpose2d": "conv", "batch_norm": "batchnorm",
+                 "grid_sampler": "grid_sampler", "correlation": "correlation"}
+
+
+def shape_macs(spec: Any, height: int, width: int) -> ComputeReport:
+    """The MACs of ``spec``'s forward at ``height x width`` (multiples of 64) from shapes alone (the meta device,
+    :mod:`.layers`: fvcore's conventions, the same total), for sizes whose tensors could not be allocated here.
+    Its activations are the elements convolutions write, as fvcore counts them."""
+    from .layers import spec_costs
+
+    by_operator: Counter = Counter()
+    activations = 0
+    for layer in spec_costs(spec, height, width).layers:
+        if layer.macs:
+            by_operator[_FVCORE_NAMES.get(layer.op, layer.op)] += layer.macs
+        if _FVCORE_NAMES.get(layer.op) == "conv":
+            activations += math.prod(layer.out_shape)
+    return ComputeReport(sum(by_operator.values()), dict(by_operator), "shapes (meta device)", activations)
 
 
 def count_macs(model: nn.Module, height: int, width: int, device: torch.device | str = "cpu") -> ComputeReport:

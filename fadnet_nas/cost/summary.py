@@ -12,7 +12,8 @@ from ..deploy.runtime import DEFAULT_RUNTIME, Runtime
 from ..model import build_model
 from ..spec import Spec, padded_size
 from .estimator import Target, latency_estimator
-from .macs import count_macs
+from .macs import count_macs, shape_macs
+from .memory import available_memory_bytes, forward_bytes, parameter_count
 from .timing import measure_latency
 
 
@@ -24,9 +25,15 @@ def summarize(spec: Spec, height: int, width: int, target: Target | None = None,
     by its profile, or measured on its local device. Sizes that are not multiples of 64 are padded.
     """
     run_h, run_w = padded_size(height, width)
-    model = build_model(spec)
-    params = sum(p.numel() for p in model.parameters())
-    compute = count_macs(model, run_h, run_w)
+    params = parameter_count(spec)
+    available = available_memory_bytes()
+    model = None
+    if (target is not None and not target.is_profile) or available is None or \
+            forward_bytes(spec, run_h, run_w) <= available:
+        model = build_model(spec)
+        compute = count_macs(model, run_h, run_w)
+    else:  # fvcore traces a real forward, which would not fit here: the same count from shapes alone
+        compute = shape_macs(spec, run_h, run_w)
     result: dict[str, Any] = {
         "spec": spec.to_dict(),
         "spec_source": spec_source or spec.name,
@@ -55,6 +62,7 @@ def summarize(spec: Spec, height: int, width: int, target: Target | None = None,
             "device": profile.description, **runtime.to_dict(),
         }
     elif target is not None:
+        assert model is not None  # measured: the model was built above
         report = measure_latency(model, run_h, run_w, target.torch_device, warmup=warmup, repeats=repeats, runtime=runtime)
         result["latency"] = {**report.to_dict(), "source": "measured"}
     return result

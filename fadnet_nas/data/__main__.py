@@ -13,12 +13,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .. import cli
+from ..cost.memory import gigabytes, machine_memory_bytes
 from ..errors import EXIT_OK, DataError
 from ..files.names import output_folder
 from .preview import write_preview
 from .registry import DATA_HELP, build_dataset, dataset_entry, parse_data_spec
 from .sample import SPLITS
-from .synthetic import SyntheticConfig, SyntheticStereo, synthetic_stages
+from .synthetic import SAMPLE_BYTES_PER_PIXEL, SyntheticConfig, SyntheticStereo, synthetic_stages
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,6 +49,12 @@ def _preview(args: argparse.Namespace) -> int:
     preset = dataset_entry(sources[0].name).preset if len(sources) == 1 else None
     if args.round is not None and preset is None:
         raise DataError(f"--round: only for one synthetic data set, not --data {args.data}")
+    if preset is not None:
+        need, have = args.height * args.width * SAMPLE_BYTES_PER_PIXEL, machine_memory_bytes("cpu")
+        if have is not None and need > have:
+            raise DataError(f"--height/--width: a synthetic sample at {args.height}x{args.width} holds at least "
+                            f"{gigabytes(need)} (two RGB views and a disparity map), more than the {gigabytes(have)} "
+                            "of this machine")
     overrides = {k: v for k, v in (("max_disp", args.max_disp), ("photometric", 0.0 if args.clean else None)) if v is not None}
     try:
         if preset is not None:  # the preset's scenes, with the options above applied to every stage

@@ -39,6 +39,10 @@ _STREAMS = {"train": 0, "all": 0, "val": 1}
 _EPS_DISP = 1e-3
 
 
+#: bytes per pixel a generated sample holds at least: two float32 RGB views, a float32 disparity, a validity mask
+SAMPLE_BYTES_PER_PIXEL = 2 * 3 * 4 + 4 + 1
+
+
 @dataclass(frozen=True)
 class SyntheticConfig:
     """Size and content of generated samples.

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from .. import cli
+from ..cost.memory import memory_problem
 from ..errors import EXIT_OK, UsageError
 from ..files.names import output_file
 from ..model import build_model
@@ -51,6 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--format onnx: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
     spec = resolve_spec(args.spec)
     height, width = check_size(args.height, args.width, exact=True)
+    problem = memory_problem(spec, height, width, args.batch, "cpu", "exporting")  # (export traces a real forward)
+    if problem:
+        raise UsageError(f"--height/--width/--batch: {problem}; export at a smaller size or batch")
     output_file(args.out)
     torch.set_grad_enabled(False)
     model = load_trained(spec, args.weights, torch.device("cpu"), trust=args.trust_checkpoint) if args.weights \
