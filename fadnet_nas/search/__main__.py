@@ -28,6 +28,7 @@ from ..spec.space import resolve_space_path
 from ..supernet.store import AMP_CHOICES, SupernetSettings
 from ..supernet.training import UPPERS, Sandwich
 from .accuracy import (
+    RATIO_KEYS,
     SCORE_SAMPLES,
     ProxyAccuracy,
     SupernetAccuracy,
@@ -177,6 +178,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = cli.Reporter(args.json)
     if kind == "supernet":
         accuracy, covered = _supernet(args, space, base, target, report.say)
+        # the sampler draws only what the supernet can score: the pairs within its widths
+        space = space.up_to(dict(zip(RATIO_KEYS, accuracy.trained.settings.widest)))
+        if sampler == "grid" and not args.trials:
+            trials = math.prod(len(d.values()) for d in space.params.values()) * len(space.precisions or (None,))
         constant = accuracy.constant_epe()
         tag = f"-sn{accuracy.trained.content_hash[:8]}"
     else:

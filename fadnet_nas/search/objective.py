@@ -109,10 +109,15 @@ class SearchObjective:
             return self.estimator
         return dataclasses.replace(self.estimator, runtime=runtime)
 
-    def _failed(self, trial: Trial, reason: str) -> NoReturn:
-        """Record why ``trial`` could not be scored and fail it (the search goes on; see run_search)."""
+    def _failed(self, trial: Trial, cause: str) -> NoReturn:
+        """Record why ``trial`` could not be scored and fail it (the search goes on; see run_search).
+
+        ``cause`` says it without naming the trial (``fail_cause``), so that failures of the same cause compare equal.
+        """
+        reason = f"trial {trial.number} {trial.params}: {cause}"
         trial.set_user_attr("status", "failed")
         trial.set_user_attr("fail_reason", reason)
+        trial.set_user_attr("fail_cause", cause)
         self.log(reason)
         raise CandidateFailed(reason)
 
@@ -241,9 +246,9 @@ class SearchObjective:
         try:
             epe = self.accuracy.score(spec, precision)
         except TrainingError as exc:
-            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy {source} could not score it: {exc}")
+            self._failed(trial, f"the accuracy {source} could not score it: {exc}")
         if not math.isfinite(epe):
-            self._failed(trial, f"trial {trial.number} {trial.params}: the accuracy {source}'s validation EPE is {epe}")
+            self._failed(trial, f"the accuracy {source}'s validation EPE is {epe}")
         trial.set_user_attr("epe", epe)
         trial.set_user_attr("status", "trained" if source == "proxy" else "scored")
         trial.set_user_attr("trained", True)  # scored by the accuracy estimate (proxy_check counts these)

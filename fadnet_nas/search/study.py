@@ -23,7 +23,7 @@ from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
 
-from ..errors import CandidateFailed, SearchError, SpecError, UsageError
+from ..errors import CandidateFailed, FadnetError, SearchError, SpecError, UsageError
 from ..spec import SearchSpace, Spec, list_variants, variant
 from .objective import SearchObjective
 from .optuna_compat import fail_stale_trials
@@ -186,31 +186,69 @@ def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
     return len(study.get_trials(deepcopy=False, states=states))
 
 
-class _ConsecutiveFailures:
-    """Stops the study once ``limit`` of this worker's trials in a row have failed."""
+#: failures in a row, all for one cause, with nothing of this worker finished, that stop a search whatever
+#: ``max_failures`` says: the cause is then not the candidates (a broken supernet, unusable data, a bad profile)
+SAME_CAUSE_STOP = 3
 
-    def __init__(self, limit: int) -> None:
-        self.limit, self.count, self.last_reason = limit, 0, ""
+
+class _ConsecutiveFailures:
+    """Stops the study once ``limit`` of this worker's trials in a row have failed (0: no limit), once
+    :data:`SAME_CAUSE_STOP` have failed for one cause before any finished, or once ``total`` have failed before
+    any finished (a search that can finish nothing never ends otherwise); remembers why they failed."""
+
+    def __init__(self, limit: int, total: int | None = None) -> None:
+        self.limit, self.total, self.count, self.last_reason = limit, total, 0, ""
+        self.streak_causes: list[str] = []  # of the failures in a row
+        self.causes: list[str] = []  # of every failure of this worker
+        self.finished = 0  # this worker's COMPLETE or PRUNED trials
+
+    @property
+    def nothing_finished(self) -> bool:
+        return self.finished == 0 and bool(self.causes)
+
+    @property
+    def same_cause(self) -> bool:
+        return self.nothing_finished and len(self.causes) >= SAME_CAUSE_STOP and len(set(self.causes)) == 1
 
     @property
     def tripped(self) -> bool:
-        return self.limit > 0 and self.count >= self.limit
+        return ((self.limit > 0 and self.count >= self.limit) or self.same_cause
+                or (self.total is not None and self.nothing_finished and len(self.causes) >= self.total))
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
         if trial.state != TrialState.FAIL:
             self.count = 0
+            self.streak_causes = []
+            self.finished += trial.state in FINISHED
             return
         self.count += 1
         self.last_reason = str(trial.user_attrs.get("fail_reason") or trial.system_attrs.get("fail_reason", "unknown"))
+        cause = str(trial.user_attrs.get("fail_cause") or self.last_reason)
+        self.streak_causes.append(cause)
+        self.causes.append(cause)
         if self.tripped:
             study.stop()
 
+    def error(self) -> SearchError:
+        """Why the search stops: the one cause when every failure had it, else the last reason."""
+        if self.nothing_finished:
+            if len(set(self.causes)) == 1:
+                return SearchError(f"every one of the {len(self.causes)} candidates scored failed for the same reason: "
+                                   f"{self.causes[0]}")
+            return SearchError(f"every one of the {len(self.causes)} candidates scored failed ({len(set(self.causes))} "
+                               f"different reasons); the last: {self.last_reason}")
+        if len(set(self.streak_causes)) == 1:
+            return SearchError(f"stopped after {self.count} candidates in a row failed for the same reason: "
+                               f"{self.streak_causes[0]}")
+        return SearchError(f"stopped after {self.count} candidates in a row could not be scored; the last: {self.last_reason}")
 
-class _QuietInterrupt(logging.Filter):
-    """Drops Optuna's "trial failed" record (and its traceback) for a Ctrl-C: the command says it in one line."""
+
+class _QuietFailures(logging.Filter):
+    """Drops Optuna's "trial failed" record and its traceback for a Ctrl-C or a toolkit error: the objective has
+    said why in one line (a :class:`CandidateFailed`), or the command will (any other error)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+        return not (record.exc_info and isinstance(record.exc_info[1], (KeyboardInterrupt, FadnetError)))
 
 
 def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None,
@@ -218,15 +256,21 @@ def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, t
     """Fill ``study`` up to ``n_trials`` finished trials, then drain (see the module docstring).
 
     A candidate that cannot be scored (:class:`~fadnet_nas.errors.CandidateFailed`) is a FAIL trial
-    and the search goes on; ``max_failures`` of them in a row (0: no limit) stop it with a
-    :class:`~fadnet_nas.errors.SearchError` that gives the last reason.
+    (one line, Optuna's traceback is not printed) and the search goes on; ``max_failures`` of them in a
+    row (0: no limit) stop it with a :class:`~fadnet_nas.errors.SearchError` that gives the cause. So do,
+    whatever ``max_failures`` says, :data:`SAME_CAUSE_STOP` failures for one cause before anything
+    finished, ``n_trials`` failures before anything finished, and a search that ends with every
+    candidate it scored failed: that cause is what to fix, not the budget.
     """
-    quiet = _QuietInterrupt()
+    quiet = _QuietFailures()
     logging.getLogger("optuna").addFilter(quiet)
+    failures = _ConsecutiveFailures(max_failures, n_trials)
     try:
-        _fill(study, objective, n_trials, timeout_s, progress, _ConsecutiveFailures(max_failures))
+        _fill(study, objective, n_trials, timeout_s, progress, failures)
     finally:
         logging.getLogger("optuna").removeFilter(quiet)
+    if failures.nothing_finished and not _count(study, (TrialState.COMPLETE,)):  # (e.g. --timeout ended it)
+        raise failures.error()
 
 
 def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None, progress: bool,
@@ -250,8 +294,7 @@ def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeou
                            show_progress_bar=progress and first, gc_after_trial=True)
             first = False
             if failures.tripped:
-                raise SearchError(f"stopped after {failures.count} candidates in a row could not be scored; "
-                                  f"the last: {failures.last_reason}")
+                raise failures.error()
             if left <= 0:
                 continue
         # drain: trials of other (possibly dead) workers

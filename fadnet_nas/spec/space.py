@@ -19,6 +19,7 @@ A spec may name a space (``space: ratio-pairs.yaml``); its ratios must then lie 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,6 +72,26 @@ class SearchSpace:
     source: str = "<space>"
     #: the precisions searched (``precision: {choices: [...]}``), or None: the command's --precision
     precisions: tuple[str, ...] | None = None
+
+    def up_to(self, limits: Mapping[str, int]) -> SearchSpace:
+        """This space with each field of ``limits`` cut to its values <= the limit (what a supernet of those widths
+        can score); a field left with no value is a :class:`SpecError`.
+
+        >>> space = SearchSpace("s", Path("b.yaml"), {"encoder_ratio": IntDomain(1, 16), "decoder_ratio": IntDomain(choices=(1, 4, 8))})
+        >>> space.up_to({"encoder_ratio": 3, "decoder_ratio": 5}).params["decoder_ratio"].values()
+        (1, 4)
+        """
+        params = dict(self.params)
+        for key, limit in limits.items():
+            if key not in params:
+                continue
+            values = tuple(v for v in params[key].values() if v <= limit)
+            if not values:
+                raise SpecError(f"{self.source}: params.{key}: no value {params[key].describe()} is <= {limit}")
+            domain = params[key]
+            params[key] = IntDomain(choices=values) if domain.choices is not None else IntDomain(
+                domain.low, values[-1], domain.step)
+        return dataclasses.replace(self, params=params)
 
     def ratio_problem(self, encoder_ratio: int, decoder_ratio: int) -> str | None:
         """Why these ratios fall outside the space, or ``None`` if they are inside."""

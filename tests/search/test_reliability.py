@@ -12,6 +12,7 @@ import fadnet_nas.search.__main__ as search_command
 from fadnet_nas.errors import TrainingError
 from fadnet_nas.export import main as export_main
 from fadnet_nas.search import accuracy as accuracy_module
+from fadnet_nas.spec.space import SPACES
 
 from .test_search import _space
 
@@ -40,8 +41,8 @@ def test_a_search_whose_candidates_all_fail_stops_with_the_reason(tmp_path, monk
     monkeypatch.setattr(accuracy_module, "proxy_epe", proxy)
     assert fadnet_nas.cli.run(search_main, _args(tmp_path, "--max-failures", "2")) == 1
     line = _one_error_line(capsys.readouterr().err)
-    assert "stopped after 2 candidates in a row could not be scored; the last: trial 1" in line
-    assert ("validation EPE is nan" if failure == "nan" else "could not score it: non-finite loss") in line
+    cause = "the accuracy proxy's validation EPE is nan" if failure == "nan" else "the accuracy proxy could not score it: non-finite loss"
+    assert f"every one of the 2 candidates scored failed for the same reason: {cause}" in line
     study = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 's.db'}")
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.FAIL] * 2
     assert not (tmp_path / "out" / "best.yaml").exists()
@@ -54,10 +55,11 @@ def test_a_constant_guess_that_is_not_finite_is_refused_before_a_study_exists(tm
     assert not (tmp_path / "s.db").exists()
 
 
-@pytest.mark.parametrize("budget", ["nan", "inf", "-1", "0"])
-def test_a_budget_that_is_not_a_positive_number_is_refused(tmp_path, capsys, budget):
+@pytest.mark.parametrize("budget, message", [("nan", "must be a finite number, got 'nan'"), ("inf", "must be a finite number"),
+                                             ("-1", "must be greater than 0, got -1"), ("0", "must be greater than 0, got 0")])
+def test_a_budget_that_is_not_a_positive_number_is_refused(tmp_path, capsys, budget, message):
     assert fadnet_nas.cli.run(search_main, _args(tmp_path, budget=budget)) == 2
-    assert "--budget-ms: must be a positive number" in _one_error_line(capsys.readouterr().err)
+    assert f"--budget-ms: {message}" in _one_error_line(capsys.readouterr().err)
     assert not (tmp_path / "s.db").exists()
 
 
@@ -133,3 +135,49 @@ def test_of_workers_opening_a_new_study_together_exactly_one_creates_it(tmp_path
         for t in threads:
             t.join()
         assert sorted(created) == [False, False, True]  # so the published ladder is queued once
+
+
+def test_when_every_candidate_fails_for_one_reason_the_search_says_it_in_one_line_each(tmp_path, monkeypatch, capfd):
+    """Not "no candidate meets the budget", and not Optuna's traceback for each failed trial."""
+    monkeypatch.setattr(accuracy_module, "proxy_epe", lambda spec, config, precision="fp32": math.nan)
+    assert fadnet_nas.cli.run(search_main, _args(tmp_path, "--max-failures", "0")) == 1
+    out, err = capfd.readouterr()
+    assert "Traceback" not in out + err and "no candidate meets" not in out + err
+    assert err.strip().splitlines()[-1] == ("error: every one of the 3 candidates scored failed for the same reason: the "
+                                            "accuracy proxy's validation EPE is nan")  # (3: even with --max-failures 0)
+    for number in range(3):  # one line per failed trial
+        assert sum(line.startswith(f"trial {number} ") for line in (out + err).splitlines()) == 1
+    trials = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 's.db'}").trials
+    assert [t.user_attrs["fail_cause"] for t in trials] == ["the accuracy proxy's validation EPE is nan"] * 3
+
+
+def test_with_a_supernet_trials_are_drawn_within_its_widths(tmp_path, monkeypatch):
+    from fadnet_nas.model import build_model
+    from fadnet_nas.search.accuracy import SupernetAccuracy
+
+    from ..supernet.test_store_checks import plant
+
+    space = tmp_path / "wide.yaml"
+    space.write_text(f"name: wide\nbase: {SPACES.folder() / 'fadnet-t.yaml'}\nparams:\n"
+                     "  encoder_ratio: {choices: [1, 2, 3, 4]}\n  decoder_ratio: {choices: [1, 2, 3, 4]}\n")
+    folder = plant(tmp_path / "supernets")  # pairs (1, 1), (2, 1), (1, 2): widths up to E=2, D=2
+    scored = []
+
+    def score(self, spec, precision="fp32"):
+        assert self.covers(spec), (spec.encoder_ratio, spec.decoder_ratio)
+        scored.append((spec.encoder_ratio, spec.decoder_ratio))
+        return 5.0 - spec.encoder_ratio - spec.decoder_ratio / 10
+
+    monkeypatch.setattr(SupernetAccuracy, "score", score)
+    monkeypatch.setattr(SupernetAccuracy, "constant_epe", lambda self: 10.0)
+    monkeypatch.setattr(SupernetAccuracy, "weights", lambda self, spec: build_model(spec).state_dict())
+    storage = f"sqlite:///{tmp_path / 's.db'}"
+    args = ["--budget-ms", "1e5", "--device", "agx", "--space", str(space), "--storage", storage, "-o", str(tmp_path / "out"),
+            "--no-progress", "--study-name", "s", "--accuracy", f"supernet:{folder}", "--supernet-max", "2,2",
+            "--sampler", "random", "--trials", "12", "--seed", "3"]
+    assert fadnet_nas.cli.run(search_main, args) == 0
+    trials = optuna.load_study(study_name="s", storage=storage).trials
+    drawn = {(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials}
+    # (a random draw over the whole space would have left E, D <= 2 at its 4th trial or so)
+    assert drawn <= {(1, 1), (1, 2), (2, 1), (2, 2)} and len(trials) == 12
+    assert set(scored) == drawn  # every budget is met: none is pruned, each pair is scored once, then cached
