@@ -103,7 +103,7 @@ def flop_counter_macs(model: nn.Module, height: int, width: int, device: torch.d
 
 
 #: fvcore's names of the operators that have MACs, for the count from shapes
-_FVCORE_NAMES = {"conv2d": "conv", "convolution": "conv", "conv_transpose2d": "conv", "batch_norm": "batchnorm",
+_FVCORE_NAMES = {"conv2d": "conv", "convolution": "conv", "conv_transpose2d": "conv", "batch_norm": "batch_norm",
                  "grid_sampler": "grid_sampler", "correlation": "correlation"}
 
 

@@ -82,3 +82,4 @@ def test_the_count_from_shapes_is_fvcore_s():
     fvcore = count_macs(fadnet_nas.build_model(spec), 128, 256)
     shapes = shape_macs(spec, 128, 256)
     assert shapes.macs == fvcore.macs and shapes.activations == fvcore.activations
+    assert shapes.by_operator == fvcore.by_operator
