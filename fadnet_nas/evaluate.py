@@ -16,10 +16,11 @@ from collections.abc import Sequence
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, dataset_entry, parse_data_spec
 from .deploy.runtime import DEFAULT_RUNTIME, check_runtime, prepare
 from .errors import EXIT_OK, UsageError
-from .evaluation import evaluate, format_results
+from .evaluation import evaluate, format_results, require_scored_pixels
 from .model.inference import load_trained
 from .spec import check_size, resolve_spec
 
@@ -41,14 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="average per-image metrics over images, or pool all pixels")
     p.add_argument("--eval-mode", choices=["pad", "resize"], default="pad",
                    help="bring sizes to multiples of 64 by padding (exact pixels) or by resizing (disparity rescaled)")
-    p.add_argument("--max-samples", type=int, default=None, help="score only the first N pairs of each data set")
+    p.add_argument("--max-samples", type=cli.positive_int, default=None, help="score only the first N pairs of each data set")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.max_samples is not None and args.max_samples < 1:
-        raise UsageError(f"--max-samples: must be at least 1, got {args.max_samples}")
     size_option = "--height/--width"
     if getattr(args, "synthetic_size", None):
         size_option = "--synthetic-size"
@@ -57,14 +56,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     device = resolve_device(args.device, profiles=False).torch_device
     h, w = check_size(args.height, args.width, size_option, exact=True)
     sources = parse_data_spec(args.data)
+    synthetic = any(dataset_entry(s.name).preset is not None for s in sources)
+    # other data come in their files' own sizes, known only when read: the weights at least must fit
+    problem = memory_problem(spec, *((h, w) if synthetic else (64, 64)), 1, device, "scoring")
+    if problem:
+        raise UsageError(f"{size_option if synthetic else '--spec'}: {problem}")
     runtime = check_runtime(args.backend, args.precision, device)
     model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     results = []
     for source in sources:
         split = args.split if args.split != "auto" else dataset_entry(source.name).eval_split
         dataset = build_dataset([source], split, EvalTransform(mode=args.eval_mode), SyntheticConfig(h, w))
-        results.append(evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction,
-                                args.max_samples, progress=not (args.json or args.no_progress)))
+        result = evaluate(model, dataset, source.name, device, spec.max_disp, args.reduction, args.max_samples,
+                          progress=not (args.json or args.no_progress))
+        results.append(require_scored_pixels(result, spec.max_disp))  # (NaN metrics would read as a score)
     report = cli.Reporter(args.json)
     if runtime != DEFAULT_RUNTIME:
         report.say(f"run with --backend {runtime.backend} --precision {runtime.precision}")

@@ -20,6 +20,7 @@ import torch
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .cost.summary import format_summary, summarize
 from .deploy.runtime import check_runtime
 from .errors import EXIT_OK, UsageError
@@ -34,19 +35,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency", action="store_true",
                    help="also give the eval-mode latency on --device (measured on a torch device, predicted by a profile)")
     cli.add_runtime_arguments(p, "the latency is measured (a profile must have been measured the same way)")
-    p.add_argument("--warmup", type=int, default=3, help="untimed forwards before timing")
-    p.add_argument("--repeats", type=int, default=10, help="timed forwards; the median is reported")
+    p.add_argument("--warmup", type=cli.nonneg_int, default=3, help="untimed forwards before timing")
+    p.add_argument("--repeats", type=cli.positive_int, default=10, help="timed forwards; the median is reported")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.repeats < 1 or args.warmup < 0:
-        raise UsageError("--repeats must be >= 1 and --warmup >= 0")
     torch.set_grad_enabled(False)
     spec = resolve_spec(args.spec)
     check_size(args.height, args.width)
     target = resolve_device(args.device) if args.latency else None
+    if target is not None and not target.is_profile:
+        problem = memory_problem(spec, args.height, args.width, 1, target.torch_device, "measuring the latency")
+        if problem:
+            raise UsageError(f"--height/--width: {problem}; measure at a smaller size, or predict it with a device "
+                             "profile (--device agx, or a profile .yaml)")
     runtime = check_runtime(args.backend, args.precision, target.torch_device if target else None)
     info = summarize(spec, args.height, args.width, target, args.warmup, args.repeats, spec_source=args.spec,
                      runtime=runtime)

@@ -19,6 +19,7 @@ import numpy as np
 
 from . import cli
 from .cost import resolve_device
+from .cost.memory import memory_problem
 from .data import write_pfm
 from .data.decode import read_rgb
 from .deploy.runtime import check_runtime, prepare
@@ -47,9 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("right", help="right image, same size as the left")
     p.add_argument("--pfm", default=None, help="also write the raw disparity as PFM")
     p.add_argument("--png16", default=None, help="also write a KITTI-style uint16 PNG (disparity x 256)")
-    p.add_argument("--max-disp-colour", type=float, default=None,
+    p.add_argument("--max-disp-colour", type=cli.finite_positive_float, default=None,
                    help="disparity mapped to the top colour; default: the image's largest")
-    p.add_argument("--max-pixels", type=float, default=MAX_PIXELS,
+    p.add_argument("--max-pixels", type=cli.nonneg_float, default=MAX_PIXELS,
                    help="refuse to run the network on more pixels than this (padded size), since memory grows with "
                         "it (FADNet-S needs about 5 GB at 12 MP); 0 lifts the bound")
     return p
@@ -75,6 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"{args.left}: running at {run_w}x{run_h} is {run_h * run_w / 1e6:.1f} MP, more than --max-pixels "
                          f"{args.max_pixels / 1e6:.1f} MP; run smaller with --height/--width, or lift the bound with "
                          "--max-pixels 0")
+    problem = memory_problem(spec, run_h, run_w, 1, device, "running the network")
+    if problem:
+        raise UsageError(f"{args.left}: {problem}; run smaller with --height/--width")
     runtime = check_runtime(args.backend, args.precision, device)
     model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     disparity = predict_pair(model, left, right, device, size)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from .. import cli
+from ..cost.memory import memory_problem
 from ..errors import EXIT_OK, UsageError, VerificationError
 from ..files.names import output_file
 from ..model import build_model
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["onnx"], default="onnx", help="what to write")
     p.add_argument("--precision", choices=EXPORT_PRECISIONS, default="fp32",
                    help="the graph's float type (for TensorRT, export fp32 and let trtexec --fp16 choose)")
-    p.add_argument("--batch", type=int, default=1, help="batch size of the export")
+    p.add_argument("--batch", type=cli.positive_int, default=1, help="batch size of the export")
     p.add_argument("--no-verify", action="store_true", help="skip the ONNX Runtime check against PyTorch")
     return p
 
@@ -49,10 +50,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not onnxruntime_available():
         raise UsageError("--format onnx: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
-    if args.batch < 1:
-        raise UsageError(f"--batch: must be at least 1, got {args.batch}")
     spec = resolve_spec(args.spec)
     height, width = check_size(args.height, args.width, exact=True)
+    problem = memory_problem(spec, height, width, args.batch, "cpu", "exporting")  # (export traces a real forward)
+    if problem:
+        raise UsageError(f"--height/--width/--batch: {problem}; export at a smaller size or batch")
     output_file(args.out)
     torch.set_grad_enabled(False)
     model = load_trained(spec, args.weights, torch.device("cpu"), trust=args.trust_checkpoint) if args.weights \
