@@ -160,8 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     device = _device(args.device, local_rank)
-    for variant in front.variants if front else [spec]:
-        problem = memory_problem(variant, *size, args.batch_size, device, "training")
+    for checked in [v.spec for v in front.variants] if front else [spec]:
+        problem = memory_problem(checked, *size, args.batch_size, device, "training")
         if problem:
             raise UsageError(f"--height/--width/--batch-size: {problem}; train on smaller crops or batches")
     if world_size > 1:

@@ -33,7 +33,8 @@ def test_a_group_fit_recovers_a_staircase_and_falls_back_per_kind():
     for cin in (4, 8, 12, 16, 20, 24, 32, 40):
         for cout in (4, 16, 24, 32):
             seconds = 1e-6 * ((-(-cin // 16)) * (-(-cout // 16)) * 50 + cin * cout * 0.1 + 3)
-            samples.append(Kernel("conv", ("conv", 3, 1, 64, 128, "torch.float32"), (float(cin), float(cout)), seconds))
+            for kind in ("conv", "deconv"):  # a profile must price both (every forward runs both)
+                samples.append(Kernel(kind, (kind, 3, 1, 64, 128, "torch.float32"), (float(cin), float(cout)), seconds))
     predictor = KernelPredictor.fit(samples)
     for k in samples:
         assert predictor.predict(k) == pytest.approx(k.seconds, rel=1e-6)

@@ -199,7 +199,7 @@ def test_weights_of_another_network_stop_the_front_before_anything_trains(tmp_pa
 
 @pytest.mark.parametrize("extra, message", [
     (["--init", "w.pth"], "error: --init: not with --front; variants.json names the weights"),
-    (["--spec", "fadnet-t"], "argument --spec: not allowed with argument --front"),
+    (["--spec", "fadnet-t"], "--spec: not allowed with argument --front"),
 ])
 def test_front_excludes_spec_and_init(tmp_path, run_train, extra, message):
     study = _study(tmp_path)

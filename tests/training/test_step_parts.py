@@ -174,10 +174,11 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
         results.append((loss.detach(), {n: p.grad.detach().clone() for n, p in trainer.module.named_parameters()}))
     (eager_loss, eager_grads), (compiled_loss, compiled_grads) = results
     assert compiled_loss.item() == pytest.approx(eager_loss.item(), rel=1e-5)
-    # against the largest gradient: a bias ahead of a BN has a gradient of rounding noise only, in both
+    # against the largest gradient (a bias ahead of a BN has a gradient of rounding noise only, in both): Inductor's
+    # fused kernels sum in another order, and the first layers' gradients sum over every pixel
     scale = max(g.abs().max().item() for g in eager_grads.values())
     for name, grad in eager_grads.items():
-        assert torch.allclose(grad, compiled_grads[name], rtol=1e-3, atol=1e-5 * scale), name
+        assert torch.allclose(grad, compiled_grads[name], rtol=1e-3, atol=1e-3 * scale), name
     trainer.run()  # and whole compiled steps train
     assert trainer.weights_finite() and trainer.position.global_step == 4
 
