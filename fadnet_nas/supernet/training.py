@@ -146,11 +146,7 @@ class SupernetTrainer(Trainer):
             with sync:
                 with torch.autocast(self.device.type, enabled=self.amp):
                     outputs = self.model(left, right, ratios=pair, return_correlation=bool(matching))
-                initial = [o.float() for o in outputs[0]]
-                final = [o.float() for o in outputs[1]]
-                loss = fadnet_loss(initial, final, gt, valid, weights, max_disp)
-                if matching:
-                    loss = loss + matching * self.matching_term(outputs[2], gt, valid)
+                initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
                 if teacher is not None and self.sandwich.distill > 0:
                     target, ok = teacher
                     loss = loss + self.sandwich.distill * fadnet_loss(initial, final, target, ok, weights, max_disp)

@@ -382,11 +382,7 @@ class Trainer:
         matching = self.matching_weight
         with torch.autocast(self.device.type, enabled=self.amp):
             outputs = self.forward_model(left, right, return_correlation=True) if matching else self.forward_model(left, right)
-        initial = [o.float() for o in outputs[0]]
-        final = [o.float() for o in outputs[1]]
-        loss = fadnet_loss(initial, final, gt, valid, weights, self.config.spec.max_disp)
-        if matching:
-            loss = loss + matching * self.matching_term(outputs[2], gt, valid)
+        initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
         if not torch.isfinite(loss):
             raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
         self.scaler.scale(loss).backward()
@@ -400,10 +396,18 @@ class Trainer:
         rounds = self.config.schedule.rounds
         return rounds[min(self.position.round, len(rounds) - 1)].matching
 
-    def matching_term(self, correlation: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """:func:`.losses.matching_loss` of one forward's correlation volume."""
+    def outputs_loss(self, outputs: tuple, gt: torch.Tensor, valid: torch.Tensor, weights: tuple[float, ...]
+                     ) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
+        """One forward's outputs in float32 and their loss: the multi-scale loss of both networks, plus the
+        round's matching loss on the correlation volume (``outputs[2]``) when the round has one."""
+        initial = [o.float() for o in outputs[0]]
+        final = [o.float() for o in outputs[1]]
         spec = self.config.spec
-        return matching_loss(correlation, gt, valid, 2 ** spec.correlation_level, spec.max_disp)
+        loss = fadnet_loss(initial, final, gt, valid, weights, spec.max_disp)
+        matching = self.matching_weight
+        if matching:
+            loss = loss + matching * matching_loss(outputs[2], gt, valid, 2 ** spec.correlation_level, spec.max_disp)
+        return initial, final, loss
 
     def optimizer_step(self) -> None:
         """The update from the accumulated gradients: clipped to ``grad_clip``, loss-scaled on CUDA AMP."""
