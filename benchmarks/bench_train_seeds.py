@@ -142,7 +142,7 @@ def main() -> None:
         results[args.experiment + ":command"] = " ".join(["python -m fadnet_nas.train --spec spaces/fadnet-t.yaml", *args.extra])
         results_path.parent.mkdir(parents=True, exist_ok=True)
         results_path.write_text(json.dumps(results, indent=1) + "\n")
-    print(table({k: v for k, v in results.items() if not k.endswith(":command")}, steps))
+    print(table({k: v for k, v in results.items() if ":" not in k}, steps))  # name:command, name:note are strings
 
 
 if __name__ == "__main__":

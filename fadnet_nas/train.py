@@ -35,6 +35,7 @@ from .data import DATA_HELP, EvalTransform, SyntheticConfig, build_dataset, data
 from .errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from .files.names import output_folder, safe_name
 from .spec import check_size, resolve_spec
+from .supernet.store import AMP_CHOICES
 from .training import (
     BUILTIN,
     TRAIN_BACKENDS,
@@ -92,7 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, augmentation and initial weights")
     p.add_argument("--workers", type=WORKERS, default=0, help="DataLoader worker processes (0: load in the training process)")
     p.add_argument("--val-samples", type=cli.nonneg_int, default=50, help="validation pairs scored after every epoch (0 = none)")
-    p.add_argument("--no-amp", action="store_true", help="disable mixed precision on CUDA")
+    p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
+                   help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
+    cli.add_deprecated_alias(p, "--no-amp", "--amp off", "amp", value="off")
     p.add_argument("--independent-jitter", action="store_true", help="colour-jitter the two views independently")
     p.add_argument("--train-backend", choices=TRAIN_BACKENDS, default="eager",
                    help="eager, or compiled: forward and backward through torch.compile (fuses the elementwise work; "
@@ -179,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         output_folder(out)
     config = TrainConfig(
         spec=spec, schedule=schedule, out_dir=out, batch_size=args.batch_size, crop_size=size, device=device,
-        seed=args.seed, workers=args.workers, amp=False if args.no_amp else None,
+        seed=args.seed, workers=args.workers, amp=AMP_CHOICES[args.amp],
         val_samples=args.val_samples or None, independent_jitter=args.independent_jitter, rank=rank,
         world_size=world_size, progress=not args.no_progress, data_name=parse_data_spec(args.data)[0].name,
         init=Path(args.init) if args.init else None, trust_checkpoint=args.trust_checkpoint,

@@ -129,9 +129,15 @@ def add_spec_argument(p: argparse.ArgumentParser | argparse._ArgumentGroup, requ
                         "(fadnet-t, fadnet-s, fadnet-m, fadnet++)")
 
 
-def add_deprecated_alias(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
-    """Accept the old spelling ``old`` of option ``new`` (same ``dest``), with a warning, hidden from --help."""
-    p.add_argument(old, dest=dest, action=_deprecated(new), help=argparse.SUPPRESS)
+def add_deprecated_alias(p: argparse.ArgumentParser, old: str, new: str, dest: str, value: Any = None) -> None:
+    """Accept the old spelling ``old`` of option ``new`` (same ``dest``), with a warning, hidden from --help.
+
+    With ``value``, ``old`` is a flag that takes no argument and sets ``dest`` to ``value``.
+    """
+    if value is None:
+        p.add_argument(old, dest=dest, action=_deprecated(new), help=argparse.SUPPRESS)
+    else:
+        p.add_argument(old, dest=dest, nargs=0, action=_deprecated(new, lambda _: {dest: value}), help=argparse.SUPPRESS)
 
 
 def parse_tiers(value: str) -> list[float]:

@@ -302,3 +302,13 @@ def test_the_learning_curve_scores_no_more_pairs_than_validation(tmp_path):
     trainer.run()
     assert len(trainer._curve_data) == 2
     assert len(trainer.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.curve)
+
+
+@pytest.mark.parametrize(("args", "amp"), [((), "auto"), (("--amp", "on"), "on"), (("--amp", "off"), "off"), (("--no-amp",), "off")])
+def test_train_amp_option_and_its_deprecated_flag(args, amp, capsys):
+    from fadnet_nas.train import build_parser
+
+    parsed = build_parser().parse_args(["--spec", "fadnet-t", *args])
+    assert parsed.amp == amp
+    warning = capsys.readouterr().err
+    assert ("--no-amp is deprecated; use --amp off" in warning) == ("--no-amp" in args)
