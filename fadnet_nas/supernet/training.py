@@ -30,7 +30,6 @@ import torch
 from torch.utils.data import Dataset
 
 from ..errors import TrainingError
-from ..evaluation.metrics import epe as epe_metric
 from ..spec import Spec
 from ..training import TrainConfig, Trainer
 from ..training.batches import mix_seed
@@ -155,7 +154,7 @@ class SupernetTrainer(Trainer):
                 self.scaler.scale(loss).backward()
             total += loss.item()
             if i == 0:
-                largest_epe = epe_metric(final[0].detach(), gt, valid & (gt < max_disp))
+                largest_epe = self._train_epe(final[0].detach(), gt, valid)
                 if self.sandwich.distill > 0:
                     target = final[0].detach()
                     teacher = (target, (target > 0) & (target < max_disp))

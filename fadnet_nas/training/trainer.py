@@ -42,7 +42,6 @@ from tqdm import tqdm
 from ..data import ColorJitter, TrainTransform
 from ..errors import FadnetError, TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
-from ..evaluation.metrics import epe as epe_metric
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
 from ..model.checkpoint import read_checkpoint
@@ -387,8 +386,13 @@ class Trainer:
             raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
         self.scaler.scale(loss).backward()
         self.optimizer_step()
+        return loss.item(), self._train_epe(final[0].detach(), gt, valid)
+
+    def _train_epe(self, disparity: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> float:
+        """The batch's EPE on valid pixels below ``max_disp``, as a masked sum (no boolean indexing, as the loss)."""
         mask = valid & (gt < self.config.spec.max_disp)
-        return loss.item(), epe_metric(final[0].detach(), gt, mask)
+        count = int(mask.sum())
+        return float(torch.where(mask, (disparity - gt).abs(), 0.0).sum()) / count if count else math.nan
 
     @property
     def matching_weight(self) -> float:
