@@ -83,6 +83,9 @@ class Schedule:
     ema: float | None = None
     #: the average's decay warms up as ``min(ema, (1 + n) / (10 + n))`` at update n (see training.average)
     ema_warmup: bool = False
+    #: each round after the first starts with a fresh optimizer state (Adam's moments, AMSGrad's maximum),
+    #: as the released code's one run per round, which loads only the previous round's weights
+    reset_each_round: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         optimizer = {"betas": list(self.betas), "amsgrad": self.amsgrad, "weight_decay": self.weight_decay}
@@ -90,6 +93,8 @@ class Schedule:
             optimizer["ema"] = self.ema
             if self.ema_warmup:
                 optimizer["ema_warmup"] = True
+        if self.reset_each_round:
+            optimizer["reset_each_round"] = True
         return {
             "name": self.name,
             "optimizer": optimizer,
@@ -168,13 +173,16 @@ def synthetic_schedule() -> Schedule:
     run ends with. The last round is 4.5 times as long as the others: the first three
     (whose loss weights spread over the coarse scales) teach the network to match, and on the
     embedded data most of the full-resolution accuracy comes in round 4, whose weight is all
-    there (``benchmarks/bench_learning_curves.py``).
+    there (``benchmarks/bench_learning_curves.py``). Each round starts with a fresh optimizer state,
+    as a round run on its own from the previous round's weights would: Adam's moments and AMSGrad's
+    maximum of rounds 1-3, whose loss spreads over the coarse scales, no longer hold back round 4
+    (three seeds, ``benchmarks/bench_train_seeds.py``: 0.47x the constant guess against 0.53x).
     """
     steps = (200, 200, 200, 900)
     decays = (1, 1, 1, 2)  # as the paper's 20/20/20/30 epochs halved every 10: three rates in the last round
     return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // (n + 1))
                           for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name="synthetic", ema=0.99,
-                    ema_warmup=True)
+                    ema_warmup=True, reset_each_round=True)
 
 
 BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
@@ -186,7 +194,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
     fields.mapping(data, ("name", "optimizer", "rounds"), required=("rounds",), what="a mapping with 'rounds'")
     opt = data.get("optimizer") or {}
     opt_fields = fields.at("optimizer")
-    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay", "ema", "ema_warmup"))
+    opt_fields.mapping(opt, ("betas", "amsgrad", "weight_decay", "ema", "ema_warmup", "reset_each_round"))
     betas = tuple(opt_fields.sequence("betas", opt.get("betas", (0.9, 0.999)), length=2))
     for i, beta in enumerate(betas):
         opt_fields.number(f"betas[{i}]", beta, minimum=0.0, maximum=0.999999)
@@ -196,6 +204,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
     if ema is not None:
         ema = float(opt_fields.number("ema", ema, minimum=0.0, maximum=0.999999))
     ema_warmup = opt_fields.boolean("ema_warmup", opt.get("ema_warmup", False))
+    reset_each_round = opt_fields.boolean("reset_each_round", opt.get("reset_each_round", False))
     raw_rounds = data["rounds"]
     if not isinstance(raw_rounds, list) or not raw_rounds:
         raise fields.fail("rounds", "expected a non-empty list")
@@ -220,7 +229,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
         rounds.append(Round(weights=tuple(float(w) for w in weights), **length, **rate))
     return Schedule(tuple(rounds), betas=(float(betas[0]), float(betas[1])), amsgrad=amsgrad,
                     weight_decay=weight_decay, name=str(data.get("name", Path(source).stem)), ema=ema,
-                    ema_warmup=ema_warmup)
+                    ema_warmup=ema_warmup, reset_each_round=reset_each_round)
 
 
 def load_schedule(name_or_path: str) -> Schedule:

@@ -56,7 +56,7 @@ from .state import describe_init, load_init, rng_state, set_rng_state, weights_c
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
 #: reused as if they were this code's.
-TRAINING_REVISION = 3
+TRAINING_REVISION = 4
 
 
 @dataclass
@@ -335,8 +335,9 @@ class Trainer:
             raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
                                 f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
         saved = schedule_from_dict(state["schedule"])
-        if (saved.rounds, saved.ema, saved.ema_warmup) != (self.config.schedule.rounds, self.config.schedule.ema,
-                                                           self.config.schedule.ema_warmup):
+        current = self.config.schedule
+        if (saved.rounds, saved.ema, saved.ema_warmup, saved.reset_each_round) != (
+                current.rounds, current.ema, current.ema_warmup, current.reset_each_round):
             raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
         self._check_extra_state(state)
         recorded = state.get("init")
@@ -514,6 +515,9 @@ class Trainer:
         p = self.position
         spec_round = rounds[p.round]
         epochs, steps = spec_round.length(steps_per_epoch)
+        if self.config.schedule.reset_each_round and p.round > 0 and p.epoch == 0 and p.step == 0:
+            # a resumed run stopped at this boundary reaches here with the state it saved: the same reset
+            self.optimizer.state.clear()
         started = time.time()
         losses: list[float] = []
         epes: list[float] = []

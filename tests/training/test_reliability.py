@@ -312,3 +312,47 @@ def test_train_amp_option_and_its_deprecated_flag(args, amp, capsys):
     assert parsed.amp == amp
     warning = capsys.readouterr().err
     assert ("--no-amp is deprecated; use --amp off" in warning) == ("--no-amp" in args)
+
+
+@pytest.mark.parametrize("reset", [True, False])
+def test_a_round_starts_with_a_fresh_optimizer_state_when_the_schedule_says_so(tmp_path, reset):
+    trainer = _trainer(tmp_path / "run", steps=2)
+    trainer.config.schedule = dataclasses.replace(trainer.config.schedule, reset_each_round=reset)
+    trainer.run()
+    # four rounds of two updates: Adam's step count holds the last round's two, or all eight
+    steps = {int(state["step"]) for state in trainer.optimizer.state.values()}
+    assert steps == ({2} if reset else {8})
+
+
+def test_a_run_stopped_at_a_round_boundary_resumes_exactly_with_the_reset(tmp_path):
+    def trainer(out):
+        t = _trainer(out, steps=3)
+        t.config.schedule = dataclasses.replace(t.config.schedule, reset_each_round=True)
+        return t
+
+    reference = trainer(tmp_path / "reference")
+    reference.run()
+    interrupted = trainer(tmp_path / "run")
+    stop_after_updates(interrupted, 3)  # the last update of round 1: round 2 (and its reset) is next
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.run()
+    assert torch.load(tmp_path / "run" / "last.pth", weights_only=True)["position"]["global_step"] == 3
+    resumed = trainer(tmp_path / "run")
+    resumed.resume()
+    resumed.run()
+    got = resumed.module.state_dict()
+    for name, tensor in _final_weights(reference).items():
+        assert torch.equal(tensor, got[name]), name
+
+
+def test_a_schedule_file_round_trips_the_reset(tmp_path):
+    from fadnet_nas.training.schedule import dump_schedule
+
+    schedule = dataclasses.replace(load_schedule("synthetic"), reset_each_round=True)
+    dump_schedule(schedule, tmp_path / "s.yaml")
+    assert load_schedule(str(tmp_path / "s.yaml")).reset_each_round is True
+    assert "reset_each_round" in (tmp_path / "s.yaml").read_text()
+    with pytest.raises(SpecError, match="reset_each_round"):
+        text = (tmp_path / "s.yaml").read_text().replace("reset_each_round: true", "reset_each_round: 3")
+        (tmp_path / "bad.yaml").write_text(text)
+        load_schedule(str(tmp_path / "bad.yaml"))
