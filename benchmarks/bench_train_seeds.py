@@ -10,6 +10,7 @@ whose point is below ``--below`` x the constant guess.
 
     python benchmarks/bench_train_seeds.py --experiment default --seeds 0,1,2 [--jobs 2]
     python benchmarks/bench_train_seeds.py --experiment matching --seeds 0,1,2 --schedule my.yaml
+    python benchmarks/bench_train_seeds.py --experiment bf16 --seeds 0,1,2 --amp on
     python benchmarks/bench_train_seeds.py --table
 
 With ``--jobs 2`` two runs train at once, one thread each (on two cores, one two-thread run is not
@@ -116,10 +117,13 @@ def main() -> None:
     p.add_argument("--results", default="benchmarks/results/train_seeds.json")
     p.add_argument("--table", action="store_true", help="print the table of --results and exit")
     p.add_argument("--schedule", default=None, help="the runs' --schedule (default: train's own)")
+    p.add_argument("--amp", choices=("auto", "on", "off"), default=None, help="the runs' --amp (default: train's own)")
     p.add_argument("extra", nargs="*", help="after --: more arguments of python -m fadnet_nas.train")
     args = p.parse_args()
     if args.schedule:
         args.extra = ["--schedule", args.schedule, *args.extra]
+    if args.amp:
+        args.extra = ["--amp", args.amp, *args.extra]
     steps = [int(s) for s in args.steps.split(",")]
     results_path = Path(args.results)
     results = json.loads(results_path.read_text()) if results_path.is_file() else {}
