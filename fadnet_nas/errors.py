@@ -19,18 +19,34 @@ EXIT_INTERRUPTED = 130
 class FadnetError(Exception):
     """Base class of the errors a user can act on; the message is a single line.
 
+    ``field`` names, in the library's own words, the setting or input the error is about (``"storage URL"``,
+    ``"backend"``, ``"data"``), and the message starts with it (it is put in front when the message does not).
+    A command shows the option that sets it instead (:mod:`fadnet_nas.cli.flags` maps one to the other), so
+    a library user never reads a command-line flag they did not type.
+
     >>> str(FadnetError("two\\nlines"))
     'two lines'
+    >>> error = FadnetError("'x' is not one of eager, compiled", field="backend")
+    >>> str(error), error.field
+    ("backend: 'x' is not one of eager, compiled", 'backend')
     """
 
     exit_status: int = EXIT_BAD_INPUT
+    #: what the error is about, the words the message starts with (None: the message names it itself)
+    field: str | None = None
 
-    def __init__(self, message: str) -> None:
-        super().__init__(" ".join(str(message).split()))
+    def __init__(self, message: str, field: str | None = None) -> None:
+        text = " ".join(str(message).split())
+        if field is not None:
+            self.field = field
+            if not text.startswith(field):
+                text = f"{field}: {text}"
+        super().__init__(text)
 
 
 class UsageError(FadnetError):
-    """A command-line option has a value the command cannot use (named in the message)."""
+    """A setting has a value that cannot be used (named first in the message, and in :attr:`~FadnetError.field`:
+    a command names its option instead)."""
 
 
 class SpecError(FadnetError):

@@ -48,19 +48,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    size_option = "--height/--width"
+    size_field = "size"
     if getattr(args, "synthetic_size", None):
-        size_option = "--synthetic-size"
-        args.height, args.width = cli.parse_size(args.synthetic_size, size_option)
+        size_field = "synthetic size"
+        args.height, args.width = cli.parse_size(args.synthetic_size, "--synthetic-size")
     spec = resolve_spec(args.spec)
     device = resolve_device(args.device, profiles=False).torch_device
-    h, w = check_size(args.height, args.width, size_option, exact=True)
+    h, w = check_size(args.height, args.width, size_field, exact=True)
     sources = parse_data_spec(args.data)
     synthetic = any(dataset_entry(s.name).preset is not None for s in sources)
     # other data come in their files' own sizes, known only when read: the weights at least must fit
     problem = memory_problem(spec, *((h, w) if synthetic else (64, 64)), 1, device, "scoring")
     if problem:
-        raise UsageError(f"{size_option if synthetic else '--spec'}: {problem}")
+        raise UsageError(f"{cli.flag_of(size_field) if synthetic else '--spec'}: {problem}")
     runtime = check_runtime(args.backend, args.precision, device)
     model = prepare(load_trained(spec, args.weights, device, trust=args.trust_checkpoint), runtime, device)
     results = []

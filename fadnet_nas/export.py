@@ -41,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"(studies: {', '.join(names) or 'none'})") from None
     settings = study.user_attrs.get("settings", {})
     default = f"{str(settings.get('device', 'search')).split(':', 1)[-1]}-{settings.get('budget_ms', 0):g}ms"
-    prefix = safe_name(args.names or default, "--names")
+    prefix = safe_name(args.names or default, "variant names")
     output_folder(args.out)
     report = cli.Reporter(args.json)
     weights, source = None, None

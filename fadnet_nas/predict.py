@@ -65,9 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError("--height/--width: give both or neither")
     if args.height is not None:
         size = check_size(args.height, args.width)
-    for option, out in (("-o/--out", args.out), ("--pfm", args.pfm), ("--png16", args.png16)):
+    for what, out in (("output", args.out), ("PFM output", args.pfm), ("PNG16 output", args.png16)):
         if out is not None:
-            output_file(out, option)
+            output_file(out, what)
     left, right = read_rgb(Path(args.left)), read_rgb(Path(args.right))
     if left.shape != right.shape:
         raise DataError(f"{args.right}: is {right.shape[1]}x{right.shape[0]} but {args.left} is {left.shape[1]}x{left.shape[0]}")

@@ -75,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .cost.published import write_published_profiles
 
         folder = Path(args.out) if args.out else PROFILES.folder()
-        profiles = write_published_profiles(folder)
+        profiles = write_published_profiles(folder, "python -m fadnet_nas.profile --fit-published")
         for profile in profiles:
             report.say(f"{profile.name:8s} loo errors {' '.join(f'{100 * e:+.1f}%' for e in profile.loo_errors)}"
                        f"  (MAPE {profile.loo_mape:.1f} %) -> {folder / (profile.name + '.yaml')}")
@@ -100,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_grad_enabled(False)
     profile = profile_device(args.name, base, calibration, holdout, height, width, device, args.warmup,
                              args.repeats, args.balance, command, progress=not args.no_progress, runtime=runtime,
-                             kernel_level=kernel_level)
+                             kernel_level=kernel_level, balance_given="given (--balance)")
     profile.dump(args.out)
     report.say(format_report(profile))
     report.say(f"wrote {args.out}")

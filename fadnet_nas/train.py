@@ -148,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     size = check_size(default_h if args.height is None else args.height, default_w if args.width is None else args.width,
                       exact=True)
     if front:
-        out = Path(args.out) if args.out else Path("runs") / safe_name(front.study, "study name")
+        out = Path(args.out) if args.out else Path("runs") / safe_name(front.study, "the front's study name")
     else:
         out = Path(args.out) if args.out else Path("runs") / safe_name(spec.name, "spec name")
         if (out / "last.pth").exists() and not args.resume:

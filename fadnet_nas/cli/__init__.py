@@ -6,6 +6,7 @@ and a ``main(argv) -> int``; it is run by :func:`run`, which turns a
 exit status, and Ctrl-C into exit status 130. Library code never imports this package.
 """
 
+from .flags import FLAGS, command_message, flag_of
 from .numbers import (
     Number,
     finite_positive_float,
@@ -33,8 +34,9 @@ from .options import (
 from .runner import VERBS, console, run
 
 __all__ = [
-    "VERBS", "Formatter", "Number", "Parser", "Reporter", "add_common_arguments", "add_deprecated_alias",
-    "add_export_arguments", "add_runtime_arguments", "add_spec_argument", "console", "finite_positive_float",
+    "FLAGS", "VERBS", "Formatter", "Number", "Parser", "Reporter", "add_common_arguments", "add_deprecated_alias",
+    "add_export_arguments", "add_runtime_arguments", "add_spec_argument", "command_message", "console",
+    "finite_positive_float", "flag_of",
     "float_range", "fraction", "int_range", "nonneg_float", "nonneg_int", "parse_size", "parser", "pixels", "positive_int", "run",
     "seed",
 ]

@@ -6,6 +6,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from ..errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, FadnetError
+from .flags import command_message
 
 #: Every command: its module (``python -m`` runs it, without ``.__main__``) and what it does; the
 #: console script ``fadnet-<verb>`` and ``python -m fadnet_nas <verb>`` run the same ``main``.
@@ -26,14 +27,15 @@ Main = Callable[[Sequence[str] | None], int]
 
 
 def run(main: Main, argv: Sequence[str] | None = None) -> int:
-    """Run a command's ``main``; user errors print one line on stderr and return their exit status, and so do
-    usage errors (argparse's exit, status 2; ``--help`` returns 0)."""
+    """Run a command's ``main``; user errors print one line on stderr (naming the option where the library named
+    a field: :mod:`.flags`) and return their exit status, and so do usage errors (argparse's exit, status 2;
+    ``--help`` returns 0)."""
     try:
         return main(argv)
     except SystemExit as exc:  # argparse has printed its line (or the help) already
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_BAD_INPUT)
     except FadnetError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {command_message(exc)}", file=sys.stderr)
         return exc.exit_status
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -36,19 +36,19 @@ KERNEL_REPEATS = 3
 FALLBACK_BALANCE_PRIOR = (10.0, float(np.log(4.0)))
 
 
-def parse_ratio_pairs(text: str, option: str = "--calibration") -> list[tuple[int, int]]:
-    """``"1:1,4:4"`` -> ``[(1, 1), (4, 4)]``; anything else is a :class:`UsageError` naming ``option``."""
+def parse_ratio_pairs(text: str, what: str = "calibration pairs") -> list[tuple[int, int]]:
+    """``"1:1,4:4"`` -> ``[(1, 1), (4, 4)]``; anything else is a :class:`UsageError` about ``what``."""
     pairs = []
     for item in filter(None, (s.strip() for s in text.split(","))):
         try:
             e, d = (int(v) for v in item.split(":"))
         except ValueError:
-            raise UsageError(f"{option}: expected E:D pairs like 1:1,4:4, got {item!r}") from None
+            raise UsageError(f"expected E:D pairs like 1:1,4:4, got {item!r}", field=what) from None
         if e < 1 or d < 1:
-            raise UsageError(f"{option}: {item!r}: E and D must be at least 1")
+            raise UsageError(f"{item!r}: E and D must be at least 1", field=what)
         pairs.append((e, d))
     if not pairs:
-        raise UsageError(f"{option}: no E:D pairs given")
+        raise UsageError("no E:D pairs given", field=what)
     return pairs
 
 
@@ -57,7 +57,7 @@ def holdout_pairs(count: int, exclude: Sequence[tuple[int, int]], seed: int = 0,
     rng = np.random.default_rng(seed)
     pool = [(e, d) for e in range(1, max_ratio + 1) for d in range(1, max_ratio + 1) if (e, d) not in set(exclude)]
     if count > len(pool):
-        raise UsageError(f"--holdout: at most {len(pool)} held-out pairs are available, asked for {count}")
+        raise UsageError(f"at most {len(pool)} held-out pairs are available, asked for {count}", field="held-out pairs")
     return [pool[i] for i in rng.choice(len(pool), size=count, replace=False)]
 
 
@@ -109,21 +109,24 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
 def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]], holdout: Sequence[tuple[int, int]],
                    height: int, width: int, device: torch.device, warmup: int = 3, repeats: int = 10,
                    balance: float | None = None, created_by: str = "", progress: bool = True,
-                   runtime: Runtime = DEFAULT_RUNTIME, kernel_level: bool = True) -> DeviceProfile:
+                   runtime: Runtime = DEFAULT_RUNTIME, kernel_level: bool = True,
+                   balance_given: str = "given") -> DeviceProfile:
     """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile.
+
+    ``balance``: a fixed balance P/B instead of a fitted one, recorded with the source ``balance_given``.
 
     ``kernel_level`` (eager backends only: the compiled and ONNX Runtime graphs hide their kernels from
     PyTorch's dispatcher) also times every kernel of the calibration forwards and predicts with the
     kernel-level model of :mod:`.kernels`; the roofline is fitted on the same points either way.
     """
     if kernel_level and runtime.backend != "eager":
-        raise UsageError(f"--model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher cannot see; "
-                         "use --model roofline with it")
+        raise UsageError(f"latency model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher "
+                         "cannot see; use the roofline model with it", field="latency model")
     recordings: list | None = [] if kernel_level else None
     points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration", runtime,
                             recordings)
     prior = FALLBACK_BALANCE_PRIOR if balance is None and len(points) < 3 else None
-    source = "given (--balance)" if balance is not None else (
+    source = balance_given if balance is not None else (
         f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
     profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
                         balance_source=source, created_by=created_by)

@@ -53,25 +53,26 @@ class Target:
         return self.profile is not None
 
 
-def _torch_device(value: str, option: str) -> torch.device:
+def _torch_device(value: str, what: str) -> torch.device:
     if value == "auto":
         return torch.device("cuda:0" if torch.cuda.is_available() else "cpu")
     try:
         device = torch.device(value)
     except RuntimeError:
-        raise UsageError(f"{option}: {value!r} is not a torch device (auto, cpu, cuda, cuda:N)") from None
+        raise UsageError(f"{value!r} is not a torch device (auto, cpu, cuda, cuda:N)", field=what) from None
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise UsageError(f"{option}: {value} requested but CUDA is not available on this machine")
+            raise UsageError(f"{value} requested but CUDA is not available on this machine", field=what)
         if device.index is not None and device.index >= torch.cuda.device_count():
-            raise UsageError(f"{option}: {value} does not exist ({torch.cuda.device_count()} CUDA device(s))")
+            raise UsageError(f"{value} does not exist ({torch.cuda.device_count()} CUDA device(s))", field=what)
     elif device.type != "cpu":
-        raise UsageError(f"{option}: {value!r} is not supported (auto, cpu, cuda, cuda:N)")
+        raise UsageError(f"{value!r} is not supported (auto, cpu, cuda, cuda:N)", field=what)
     return device
 
 
-def resolve_device(value: str, profiles: bool = True, option: str = "--device") -> Target:
-    """Resolve a ``--device`` value; with ``profiles=False`` only local torch devices are accepted.
+def resolve_device(value: str, profiles: bool = True, what: str = "device") -> Target:
+    """Resolve a device name; with ``profiles=False`` only local torch devices are accepted. Errors are about
+    ``what`` (their :attr:`~fadnet_nas.errors.FadnetError.field`).
 
     ``auto`` is the first CUDA device when there is one, else the CPU.
 
@@ -86,12 +87,12 @@ def resolve_device(value: str, profiles: bool = True, option: str = "--device") 
         profile = device_profile(value)
         return Target(f"profile:{profile.name}", profile=profile)
     try:
-        device = _torch_device(value, option)
+        device = _torch_device(value, what)
     except UsageError as exc:
         if not profiles or value.startswith(("cuda", "cpu")):
             raise
         raise UsageError(f"{exc}, nor a device profile (built-in: {', '.join(list_profiles())}; "
-                         "or a profile .yaml file)") from None
+                         "or a profile .yaml file)", field=what) from None
     return Target(str(device), torch_device=device)
 
 

@@ -265,10 +265,10 @@ class DeviceProfile:
         """Refuse to predict for another backend or precision than the points were measured with."""
         if (runtime.backend, runtime.precision) != (self.backend, self.precision):
             where = self.path or f"built-in profile {self.name!r}"
-            raise ProfileError(f"{where}: measured with --backend {self.backend} --precision {self.precision}, "
-                               f"not {runtime.backend}/{runtime.precision}; build a profile for that with python -m "
-                               f"fadnet_nas.profile --backend {runtime.backend} --precision {runtime.precision}, or measure "
-                               "on a local --device")
+            raise ProfileError(f"{where}: measured with backend {self.backend}, precision {self.precision}, not "
+                               f"{runtime.backend}/{runtime.precision}; build a profile measured with backend "
+                               f"{runtime.backend} and precision {runtime.precision} (python -m fadnet_nas.profile), "
+                               "or measure on a local device")
 
     @property
     def loo_mape(self) -> float:

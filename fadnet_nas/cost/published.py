@@ -68,8 +68,9 @@ def published_points(device: str) -> list[LatencyPoint]:
                          RUNTIME_DATE, short) for v in ladder]
 
 
-def published_profile(device: str) -> DeviceProfile:
-    """Fit the built-in profile of ``device`` (one of ``PUBLISHED_DEVICES``) from the paper's numbers."""
+def published_profile(device: str, created_by: str = "") -> DeviceProfile:
+    """Fit the built-in profile of ``device`` (one of ``PUBLISHED_DEVICES``) from the paper's numbers;
+    ``created_by`` is the command recorded as its writer."""
     info = DEVICES[device]
     prior = (datasheet_balance(device), BALANCE_PRIOR_SIGMA)
     source = (f"fitted, log-normal prior (sigma ln 4) around the datasheet balance {info['peak_fp32_tflops']} "
@@ -77,7 +78,7 @@ def published_profile(device: str) -> DeviceProfile:
     datasheet = {"peak_fp32_tflops": info["peak_fp32_tflops"], "bandwidth_gb_s": info["bandwidth_gb_s"],
                  "balance_macs_per_byte": round(prior[0], 4)}
     profile = calibrate(device, info["description"], published_points(device), balance_prior=prior,
-                        balance_source=source, created_by="python -m fadnet_nas.profile --fit-published",
+                        balance_source=source, created_by=created_by,
                         datasheet=datasheet)
     peak_macs = info["peak_fp32_tflops"] * 1e12 / 2
     datasheet["fitted_fraction_of_peak_macs"] = round(profile.model.macs_per_s / peak_macs, 4)
@@ -85,12 +86,13 @@ def published_profile(device: str) -> DeviceProfile:
     return profile
 
 
-def write_published_profiles(folder: Path | None = None) -> list[DeviceProfile]:
-    """Fit and write every built-in profile (into the package's own folder by default); returns them."""
+def write_published_profiles(folder: Path | None = None, created_by: str = "") -> list[DeviceProfile]:
+    """Fit and write every built-in profile (into the package's own folder by default, ``created_by`` recorded as
+    its writer); returns them."""
     folder = PROFILES.folder() if folder is None else folder
     profiles = []
     for device in PUBLISHED_DEVICES:
-        profile = published_profile(device)
+        profile = published_profile(device, created_by)
         profile.dump(Path(folder) / f"{device}.yaml")
         profiles.append(profile)
     return profiles

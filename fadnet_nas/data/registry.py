@@ -129,27 +129,27 @@ def dataset_entry(name: str) -> DatasetEntry:
     return DATASETS[name]
 
 
-def _parse_item(item: str, text: str) -> DataSource:
+def _parse_item(item: str, text: str, what: str) -> DataSource:
     name, sep, rest = item.partition(":")
     name, rest = name.strip().lower(), rest.strip()
     if name not in DATASETS:
         close = difflib.get_close_matches(name, DATASETS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise DataError(f"--data {text!r}: unknown data set {name!r} (known: {', '.join(DATASETS)}){hint}")
+        raise DataError(f"{what} {text!r}: unknown data set {name!r} (known: {', '.join(DATASETS)}){hint}", field=what)
     if not DATASETS[name].needs_path:
         if not rest:
             return DataSource(name)
         if not rest.isdigit() or not 1 <= int(rest) <= MAX_SYNTHETIC_SAMPLES:
-            raise DataError(f"--data {text!r}: {name} takes no path, only an optional sample count {name}:N "
-                            f"with 1 <= N <= {MAX_SYNTHETIC_SAMPLES}")
+            raise DataError(f"{what} {text!r}: {name} takes no path, only an optional sample count {name}:N "
+                            f"with 1 <= N <= {MAX_SYNTHETIC_SAMPLES}", field=what)
         return DataSource(name, count=int(rest))
     if not sep or not rest:
-        raise DataError(f"--data {text!r}: {name} needs a folder, as {name}:PATH")
+        raise DataError(f"{what} {text!r}: {name} needs a folder, as {name}:PATH", field=what)
     return DataSource(name, Path(rest).expanduser())
 
 
-def parse_data_spec(text: str) -> list[DataSource]:
-    """Parse ``NAME:PATH[,NAME:PATH…]``; unknown names and missing paths are :class:`DataError`.
+def parse_data_spec(text: str, what: str = "data") -> list[DataSource]:
+    """Parse ``NAME:PATH[,NAME:PATH…]``; unknown names and missing paths are :class:`DataError` about ``what``.
 
     Only the first ``:`` of an item separates the name, so paths may contain colons.
 
@@ -158,8 +158,8 @@ def parse_data_spec(text: str) -> list[DataSource]:
     """
     items = [item.strip() for item in text.split(",")]
     if not text.strip() or any(not item for item in items):
-        raise DataError(f"--data {text!r}: expected NAME:PATH[,NAME:PATH...] with no empty items")
-    return [_parse_item(item, text) for item in items]
+        raise DataError(f"{what} {text!r}: expected NAME:PATH[,NAME:PATH...] with no empty items", field=what)
+    return [_parse_item(item, text, what) for item in items]
 
 
 def build_dataset(
@@ -168,25 +168,26 @@ def build_dataset(
     transform: Transform | None = None,
     synthetic: SyntheticConfig | None = None,
     seed: int = 0,
+    what: str = "data",
 ) -> Dataset:
     """The data set(s) named by ``data`` for ``split``, concatenated when there are several.
 
     ``synthetic`` and ``seed`` configure ``synthetic`` sources only. Layout problems raise a
-    one-line :class:`DataError` here, before any training starts.
+    one-line :class:`DataError` here, before any training starts; ``what`` is what the errors name ``data``.
 
     >>> train = build_dataset("synthetic:16", "train", synthetic=SyntheticConfig(64, 128))
     >>> len(train)
     16
     """
     check_split(split)
-    sources = parse_data_spec(data) if isinstance(data, str) else list(data)
+    sources = parse_data_spec(data, what) if isinstance(data, str) else list(data)
     if not sources:
-        raise DataError("--data: no data set given")
+        raise DataError("no data set given", field=what)
     for source in sources:
         if source.name not in DATASETS:
-            raise DataError(f"--data: unknown data set {source.name!r} (known: {', '.join(DATASETS)})")
+            raise DataError(f"unknown data set {source.name!r} (known: {', '.join(DATASETS)})", field=what)
         if DATASETS[source.name].needs_path and source.path is None:
-            raise DataError(f"--data: {source.name} needs a folder, as {source.name}:PATH")
+            raise DataError(f"{source.name} needs a folder, as {source.name}:PATH", field=what)
     config = synthetic if synthetic is not None else SyntheticConfig()
     parts = [DATASETS[s.name].build(s, split, transform, config, seed) for s in sources]
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)

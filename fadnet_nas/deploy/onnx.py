@@ -68,10 +68,11 @@ def export_onnx(model: FADNet, path: str | os.PathLike, height: int, width: int,
     import onnx
 
     if precision not in EXPORT_PRECISIONS:
-        raise UsageError(f"--precision: ONNX export writes {' or '.join(EXPORT_PRECISIONS)}, not {precision!r} (the "
-                         f"opset-{OPSET} Conv has no bfloat16; export fp32 and let the runtime choose, e.g. trtexec --fp16)")
+        raise UsageError(f"ONNX export writes {' or '.join(EXPORT_PRECISIONS)}, not {precision!r} (the opset-{OPSET} "
+                         "Conv has no bfloat16; export fp32 and let the runtime choose, e.g. TensorRT's fp16 mode)",
+                         field="precision")
     if height % SIZE_MULTIPLE or width % SIZE_MULTIPLE:
-        raise UsageError(f"--height/--width: the exported size must be a multiple of {SIZE_MULTIPLE}, got {height}x{width}")
+        raise UsageError(f"the exported size must be a multiple of {SIZE_MULTIPLE}, got {height}x{width}", field="size")
     if not folded:
         model = inference_copy(model)
         model.cunet.standard_ops = True

@@ -108,34 +108,35 @@ def _compiler_problem(name: str, path: str | None) -> str | None:
 
 
 def check_runtime(backend: str = "eager", precision: str = "fp32", device: torch.device | str | None = None) -> Runtime:
-    """Validate a ``--backend``/``--precision`` pair for ``device``; one-line errors name the option.
+    """Validate a backend and precision pair for ``device``; one-line errors name the field (``backend``, ``precision``).
 
     ``compiled`` needs a working C++ compiler (Inductor generates and builds C++ for the CPU): without one it is
     refused here, in one line, rather than falling back to ``eager`` (a latency measured or predicted for one
     backend must not be another's).
     """
     if backend not in BACKENDS:
-        raise UsageError(f"--backend: {backend!r} is not one of {', '.join(BACKENDS)}")
+        raise UsageError(f"{backend!r} is not one of {', '.join(BACKENDS)}", field="backend")
     if precision not in PRECISIONS:
-        raise UsageError(f"--precision: {precision!r} is not one of {', '.join(PRECISIONS)}")
+        raise UsageError(f"{precision!r} is not one of {', '.join(PRECISIONS)}", field="precision")
     device = torch.device(device) if device is not None else None
     if backend == "compiled":
         problem = compiler_problem()
         if problem:
-            raise UsageError(f"--backend compiled: torch.compile builds C++ and needs a C++ compiler, but {problem}; "
-                             "install g++ or set CXX to a compiler, or choose --backend eager (or onnxruntime)")
+            raise UsageError(f"backend compiled: torch.compile builds C++ and needs a C++ compiler, but {problem}; "
+                             "install g++ or set CXX to a compiler, or choose the eager (or onnxruntime) backend",
+                             field="backend")
     if backend == "onnxruntime":
         if not onnxruntime_available():
-            raise UsageError("--backend onnxruntime: needs the onnx extra (pip install 'fadnet-nas[onnx]')")
+            raise UsageError("backend onnxruntime: needs the onnx extra (pip install 'fadnet-nas[onnx]')", field="backend")
         if precision != "fp32":
-            raise UsageError("--backend onnxruntime: its CPU provider has no bfloat16 convolutions; "
-                             "use --precision fp32, or --backend compiled --precision bf16")
+            raise UsageError("backend onnxruntime: its CPU provider has no bfloat16 convolutions; "
+                             "use precision fp32, or the compiled backend in bf16", field="backend")
         if device is not None and device.type == "cuda":
             import onnxruntime
 
             if "CUDAExecutionProvider" not in onnxruntime.get_available_providers():
-                raise UsageError("--backend onnxruntime: this onnxruntime has no CUDAExecutionProvider "
-                                 "(install onnxruntime-gpu, or use --device cpu)")
+                raise UsageError("backend onnxruntime: this onnxruntime has no CUDAExecutionProvider "
+                                 "(install onnxruntime-gpu, or run on the CPU)", field="backend")
     return Runtime(backend, precision)
 
 

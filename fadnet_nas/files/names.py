@@ -26,7 +26,7 @@ def safe_name(text: str, what: str = "name") -> str:
     name = _UNSAFE.sub("-", str(text)).strip("-.")
     name = re.sub(r"\.{2,}", ".", name)
     if not name:
-        raise UsageError(f"{what}: {text!r} has no characters usable in a file name (A-Z a-z 0-9 + . -)")
+        raise UsageError(f"{text!r} has no characters usable in a file name (A-Z a-z 0-9 + . -)", field=what)
     return name
 
 
@@ -39,36 +39,38 @@ def inside(folder: str | os.PathLike[str], name: str) -> Path:
     return Path(folder) / name
 
 
-def _probe(folder: Path, option: str) -> None:
+def _probe(folder: Path, what: str) -> None:
     try:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
-        raise OutputError(f"{option} {folder}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"{what} {folder}: cannot write there ({exc.strerror or exc})", field=what) from None
 
 
-def output_folder(path: str | os.PathLike[str], option: str = "--out") -> Path:
-    """``path`` as a writable folder, created if missing: checked before long work, not after it."""
+def output_folder(path: str | os.PathLike[str], what: str = "output") -> Path:
+    """``path`` as a writable folder, created if missing: checked before long work, not after it.
+
+    Errors name ``what`` (their :attr:`~fadnet_nas.errors.FadnetError.field`) and the path."""
     folder = Path(path)
     if folder.exists() and not folder.is_dir():
-        raise UsageError(f"{option} {folder}: exists and is not a folder")
+        raise UsageError(f"{what} {folder}: exists and is not a folder", field=what)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputError(f"{option} {folder}: cannot create the folder ({exc.strerror or exc})") from None
-    _probe(folder, option)
+        raise OutputError(f"{what} {folder}: cannot create the folder ({exc.strerror or exc})", field=what) from None
+    _probe(folder, what)
     return folder
 
 
-def output_file(path: str | os.PathLike[str], option: str = "--out") -> Path:
+def output_file(path: str | os.PathLike[str], what: str = "output") -> Path:
     """``path`` as a file that can be written: not a folder, in a folder that exists or can be made, and
     nothing a write must not replace (a FIFO, a device, a socket: see :func:`~.atomic.write_target`)."""
     file = Path(path)
     if file.is_dir():
-        raise UsageError(f"{option} {file}: is a folder; give a file name")
+        raise UsageError(f"{what} {file}: is a folder; give a file name", field=what)
     try:
         target = write_target(file)
     except OutputPathError as exc:
-        raise OutputPathError(f"{option} {exc}") from None
-    output_folder(target.parent if str(target.parent) else ".", option)
+        raise OutputPathError(f"{what} {exc}", field=what) from None
+    output_folder(target.parent if str(target.parent) else ".", what)
     return file

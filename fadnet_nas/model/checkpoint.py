@@ -47,7 +47,7 @@ def read_checkpoint(path: str | os.PathLike[str], trust: bool = False) -> dict[s
         if culprit and not trust:
             raise CheckpointError(
                 f"{path}: refused: it holds the Python object {culprit.group(1)}, not only tensors and plain data, "
-                "and loading it could run code; pass --trust-checkpoint only if you trust where the file came from"
+                "and loading it could run code; load it as trusted only if you trust where the file came from"
             ) from None
         raise CheckpointError(f"{path}: not a readable PyTorch checkpoint ({_first_line(exc)})") from None
     except Exception as exc:  # a corrupt file raises nearly any exception type from the unpickler or the zip reader

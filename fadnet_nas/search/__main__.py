@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -164,16 +163,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     trials = args.trials or (QUICK["trials"] if args.quick else grid_points if sampler == "grid" else DEFAULT_TRIALS)
     steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
     try:  # a bad --proxy-data fails here, in one line, before the study opens
-        build_dataset(args.proxy_data, "train")
+        build_dataset(args.proxy_data, "train", what="proxy data")
     except DataError as exc:
-        raise UsageError("--proxy-data: " + re.sub(r"^--data:? ", "", str(exc))) from None
-    proxy_device = resolve_device(args.proxy_device, profiles=False, option="--proxy-device").torch_device
-    crop = check_size(args.proxy_height, args.proxy_width, "--proxy-height/--proxy-width", exact=True)
+        raise UsageError(str(exc), field=exc.field) from None
+    proxy_device = resolve_device(args.proxy_device, profiles=False, what="proxy device").torch_device
+    crop = check_size(args.proxy_height, args.proxy_width, "proxy crop", exact=True)
     proxy = ProxyConfig(steps=steps, device=str(proxy_device), data=args.proxy_data, crop=crop,
                         **({k: QUICK[k] for k in ("train_samples", "val_samples")} if args.quick else {}))
     resolution = f"{args.height}x{args.width}"
     short = label.split(":", 1)[-1]
-    prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "--names")
+    prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "variant names")
     output_folder(args.out)  # before any trial runs: a file in its place or a read-only folder fails now
     report = cli.Reporter(args.json)
     if kind == "supernet":
@@ -254,7 +253,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
               log: Callable[[str], None]) -> tuple[SupernetAccuracy, list[tuple[int, int]]]:
     """The search's supernet and the pairs it covers: found, given or trained."""
     if args.supernet_max:
-        pairs = pairs_up_to(space, base, args.supernet_max, "--supernet-max")
+        pairs = pairs_up_to(space, base, args.supernet_max, "supernet max ratios")
     else:
         pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width, args.backend, args.precision)
     if not pairs:
@@ -265,7 +264,7 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
                                 input_scaling=args.supernet_input_scaling, amp=AMP_CHOICES[args.supernet_amp],
                                 grad_clip=args.supernet_grad_clip,
                                 **{k: v for k, v in quick.items() if k != "steps"})
-    device = str(resolve_device(args.supernet_device, profiles=False, option="--supernet-device").torch_device)
+    device = str(resolve_device(args.supernet_device, profiles=False, what="supernet device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"
     score_samples = args.supernet_val_samples or quick.get("val_samples", SCORE_SAMPLES)
     accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log,

@@ -29,7 +29,7 @@ from ..training import TRAINING_REVISION, load_schedule
 from .proxy import ProxyConfig, proxy_epe
 
 Pair = tuple[int, int]
-#: validation pairs a search's supernet score is the EPE over (``search --supernet-val-samples``): the supernet's own 16
+#: validation pairs a search's supernet score is the EPE over (``search --supernet-score-samples``): the supernet's own 16
 #: rank the same 12 subnets as 256 pairs do at Kendall tau 0.39, 128 at 0.76 (README, "Supernet fidelity")
 SCORE_SAMPLES = 128
 RATIO_KEYS = ("encoder_ratio", "decoder_ratio")
@@ -139,22 +139,22 @@ def ratio_pairs(space: SearchSpace, base: Spec) -> list[Pair]:
     """Every (E, D) of a space over the ratios only (a supernet covers nothing else)."""
     others = sorted(set(space.params) - set(RATIO_KEYS))  # (a space's precision is not a param: scored per trial)
     if others:
-        raise UsageError(f"--accuracy supernet: space {space.name!r} also searches {', '.join(others)}; a supernet "
-                         "shares weights across ratios only: use --accuracy proxy for this space")
+        raise UsageError(f"accuracy supernet: space {space.name!r} also searches {', '.join(others)}; a supernet "
+                         "shares weights across ratios only: score this space with the proxy", field="accuracy")
     def values(key: str, fixed: int) -> tuple[int, ...]:
         return space.params[key].values() if key in space.params else (fixed,)
     return [(e, d) for e in values("encoder_ratio", base.encoder_ratio) for d in values("decoder_ratio", base.decoder_ratio)
             if space.ratio_problem(e, d) is None]
 
 
-def pairs_up_to(space: SearchSpace, base: Spec, limit: str, option: str) -> list[Pair]:
-    """Every pair of the space up to ``limit`` ("E,D", the value of ``option``)."""
+def pairs_up_to(space: SearchSpace, base: Spec, limit: str, what: str = "max ratios") -> list[Pair]:
+    """Every pair of the space up to ``limit`` ("E,D"; errors are about ``what``)."""
     try:
         e_max, d_max = (int(v) for v in limit.split(","))
     except ValueError:
-        raise UsageError(f"{option}: {limit!r} is not E,D (two integers)") from None
+        raise UsageError(f"{limit!r} is not E,D (two integers)", field=what) from None
     if e_max < 1 or d_max < 1:
-        raise UsageError(f"{option}: {limit!r}: E and D must be at least 1")
+        raise UsageError(f"{limit!r}: E and D must be at least 1", field=what)
     return [(e, d) for e, d in ratio_pairs(space, base) if e <= e_max and d <= d_max]
 
 
@@ -193,10 +193,10 @@ def supernet_pairs(space: SearchSpace, base: Spec, target: Target, budget_ms: fl
 
 
 def parse_accuracy(value: str) -> tuple[str, str | None]:
-    """``proxy``, ``supernet`` or ``supernet:PATH`` (a trained supernet's folder) from ``--accuracy``."""
+    """``proxy``, ``supernet`` or ``supernet:PATH`` (a trained supernet's folder): how candidates are scored."""
     kind, _, path = value.partition(":")
     if kind not in ("proxy", "supernet") or (kind == "proxy" and path):
-        raise UsageError(f"--accuracy: {value!r} is not proxy, supernet or supernet:PATH")
+        raise UsageError(f"{value!r} is not proxy, supernet or supernet:PATH", field="accuracy")
     return kind, path or None
 
 
@@ -210,8 +210,8 @@ def supernet_accuracy(settings: SupernetSettings, path: str | None, root: str | 
         trained = open_trained(path)
         wide = trained.settings.widest
         if trained.settings.base.content_hash != settings.base.content_hash:
-            raise UsageError(f"--accuracy supernet:{path}: was trained on another base spec than the space's "
-                             f"({trained.settings.base.name})")
+            raise UsageError(f"accuracy supernet:{path}: was trained on another base spec than the space's "
+                             f"({trained.settings.base.name})", field="accuracy")
         if wide[0] < settings.widest[0] or wide[1] < settings.widest[1]:
             log(f"note: supernet {trained.content_hash} reaches E={wide[0]} D={wide[1]}; candidates wider than that "
                 "that could meet the budget are left unscored")

@@ -170,7 +170,7 @@ def fastest_message(study: optuna.Study) -> str:
              else f"takes {a['latency_ms']:.1f} ms ({a.get('latency_source')})")
     return (f"no candidate meets the {budget} ms budget on {a.get('device')}: the fastest of {len(priced)} trials, "
             f"#{fastest.number} {fastest.params}, {takes} at {a.get('resolution')}; "
-            f"raise --budget-ms or search smaller ratios")
+            f"raise the budget or search smaller ratios")
 
 
 def _choose(front: Sequence[FrozenTrial], prefix: str, tiers: Sequence[float] | None,
@@ -291,8 +291,8 @@ def proxy_check(study: optuna.Study) -> str | None:
     line = (f"accuracy {what}: the best constant guess (the validation median) scores EPE {constant:.3f}; "
             f"{beat} of {len(trained)} {'scored' if supernet else 'trained'} candidates beat it")
     if trained and 2 * beat < len(trained):
-        more = ("train a longer supernet (--supernet-steps; it trains faster on a GPU: --supernet-device cuda)" if supernet
-                else "raise --proxy-steps (the proxy trains faster on a GPU: --proxy-device cuda)")
+        more = ("train a longer supernet (more steps; it trains faster on a GPU)" if supernet
+                else "train the proxy for more steps (it trains faster on a GPU)")
         line += f"\nwarning: most candidates score no better than a constant guess, so their EPE order is mostly noise; {more}"
     return line
 

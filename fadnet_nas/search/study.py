@@ -56,29 +56,30 @@ def make_storage(url: str, heartbeat_interval: int = 10, grace_period: int = 30,
     With ``create=False`` a SQLite file that does not exist yet is an error, not a new database.
     """
     if "://" not in url:
-        raise UsageError(f"--storage: {url!r} is not a database URL (e.g. sqlite:///studies/fadnet.db, "
-                         "postgresql+psycopg2://user@host/db)")
+        raise UsageError(f"storage URL: {url!r} is not a database URL (e.g. sqlite:///studies/fadnet.db, "
+                         "postgresql+psycopg2://user@host/db)", field="storage URL")
     if url.startswith("sqlite:///"):
         path = url[len("sqlite:///"):]
         if not path:
-            raise UsageError(f"--storage: {url!r} names no database file (e.g. sqlite:///studies/fadnet.db)")
+            raise UsageError(f"storage URL: {url!r} names no database file (e.g. sqlite:///studies/fadnet.db)", field="storage URL")
         if path != ":memory:":
             if not create and not Path(path).is_file():
-                raise UsageError(f"--storage: {path}: no such study database")
+                raise UsageError(f"storage URL: {path}: no such study database", field="storage URL")
             try:
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
-                raise UsageError(f"--storage: cannot create the folder of {path} ({exc.strerror or exc})") from None
+                raise UsageError(f"storage URL: cannot create the folder of {path} ({exc.strerror or exc})",
+                                 field="storage URL") from None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         try:
             return RDBStorage(url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry))
         except ImportError as exc:
-            raise UsageError(f"--storage: {url}: the database driver is missing ({exc}); "
-                              "for PostgreSQL: pip install -e .[distributed]") from None
+            raise UsageError(f"storage URL: {url}: the database driver is missing ({exc}); "
+                              "for PostgreSQL: pip install -e .[distributed]", field="storage URL") from None
         except Exception as exc:  # sqlalchemy's connection errors are many classes
-            raise UsageError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
+            raise UsageError(f"storage URL: cannot open {url}: {str(exc).splitlines()[0]}", field="storage URL") from None
 
 
 def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samplers.BaseSampler:
@@ -105,7 +106,7 @@ def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samp
         return optuna.samplers.GridSampler(grid, seed=seed)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=8)
-    raise UsageError(f"--sampler: {name!r} is not one of {', '.join(SAMPLERS)}")
+    raise UsageError(f"sampler: {name!r} is not one of {', '.join(SAMPLERS)}", field="sampler")
 
 
 def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSampler,
@@ -132,8 +133,9 @@ def open_study(storage: RDBStorage, name: str, sampler: optuna.samplers.BaseSamp
         study.set_user_attr("settings", wanted)
     elif stored != wanted:
         diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
-        raise UsageError(f"--study-name: study {name!r} was run with other settings ({', '.join(diff)}: "
-                          f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name")
+        raise UsageError(f"study name: study {name!r} was run with other settings ({', '.join(diff)}: "
+                          f"{', '.join(f'{stored.get(k)!r}' for k in diff)}); resume it with those or pick a new name",
+                          field="study name")
     return study, created
 
 

@@ -22,10 +22,10 @@ def padded_size(height: int, width: int, multiple: int = SIZE_MULTIPLE) -> tuple
     return height + (-height) % multiple, width + (-width) % multiple
 
 
-def check_size(height: int, width: int, what: str = "--height/--width", exact: bool = False) -> tuple[int, int]:
-    """``(height, width)`` if positive (and, with ``exact``, multiples of 64), else a :class:`UsageError`."""
+def check_size(height: int, width: int, what: str = "size", exact: bool = False) -> tuple[int, int]:
+    """``(height, width)`` if positive (and, with ``exact``, multiples of 64), else a :class:`UsageError` about ``what``."""
     if isinstance(height, bool) or isinstance(width, bool) or height < 1 or width < 1:
-        raise UsageError(f"{what}: must be positive, got {height}x{width}")
+        raise UsageError(f"must be positive, got {height}x{width}", field=what)
     if exact and (height % SIZE_MULTIPLE or width % SIZE_MULTIPLE):
-        raise UsageError(f"{what}: height and width must be multiples of {SIZE_MULTIPLE}, got {height}x{width}")
+        raise UsageError(f"height and width must be multiples of {SIZE_MULTIPLE}, got {height}x{width}", field=what)
     return height, width

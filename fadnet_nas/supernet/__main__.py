@@ -80,9 +80,9 @@ def _pairs(args: argparse.Namespace) -> tuple[list[tuple[int, int]], object]:
     space = load_space(resolve_space_path(args.space))
     base = load_spec(space.base)
     if args.max_ratios:
-        pairs = pairs_up_to(space, base, args.max_ratios, "--max-ratios")
+        pairs = pairs_up_to(space, base, args.max_ratios, "max ratios")
     else:
-        pairs = supernet_pairs(space, base, resolve_device(args.target, option="--target"), args.budget_ms,
+        pairs = supernet_pairs(space, base, resolve_device(args.target, what="target device"), args.budget_ms,
                                args.height, args.width)
     if not pairs:
         raise UsageError("no pair of the space " + (f"up to {args.max_ratios}" if args.max_ratios else
@@ -92,7 +92,7 @@ def _pairs(args: argparse.Namespace) -> tuple[list[tuple[int, int]], object]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    crop = check_size(args.train_height, args.train_width, "--train-height/--train-width", exact=True)
+    crop = check_size(args.train_height, args.train_width, "training crop", exact=True)
     specs = [resolve_spec(name) for name in args.score.split(",")] if args.score else []
     pairs, base = _pairs(args)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,

@@ -229,7 +229,8 @@ def load_schedule(name_or_path: str) -> Schedule:
         return BUILTIN[name_or_path]()
     path = Path(name_or_path)
     if not path.is_file() and path.suffix not in (".yaml", ".yml"):
-        raise SpecError(f"--schedule: {name_or_path!r} is neither a file nor a built-in schedule ({', '.join(BUILTIN)})")
+        raise SpecError(f"{name_or_path!r} is neither a file nor a built-in schedule ({', '.join(BUILTIN)})",
+                        field="schedule")
     return schedule_from_dict(read_yaml(path, "schedule"), str(path))
 
 

@@ -38,14 +38,14 @@ def test_a_yaml_path_is_a_profile_file(tmp_path):
     ("nope", "nor a device profile (built-in: " + ", ".join(list_profiles())),
 ])
 def test_unknown_devices_are_one_line_usage_errors(value, message):
-    with pytest.raises(UsageError, match="^--device: ") as info:
+    with pytest.raises(UsageError, match="^device: ") as info:
         resolve_device(value)
     assert message in str(info.value) and "\n" not in str(info.value)
 
 
 def test_profiles_are_refused_where_only_a_local_device_makes_sense():
-    with pytest.raises(UsageError, match="--proxy-device: 'agx' is not a torch device"):
-        resolve_device("agx", profiles=False, option="--proxy-device")
+    with pytest.raises(UsageError, match="proxy device: 'agx' is not a torch device"):
+        resolve_device("agx", profiles=False, what="proxy device")
 
 
 def test_the_estimators_answer_the_same_call():

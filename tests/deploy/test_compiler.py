@@ -26,7 +26,7 @@ INFO = ["--spec", "fadnet-t", "--height", "64", "--width", "128", "--latency", "
 def test_a_missing_or_broken_compiler_is_named(monkeypatch, cxx, problem):
     monkeypatch.setenv("CXX", cxx)
     assert compiler_problem().startswith(problem)
-    with pytest.raises(UsageError, match="choose --backend eager") as error:
+    with pytest.raises(UsageError, match="choose the eager") as error:
         check_runtime("compiled", "fp32", "cpu")
     assert problem in str(error.value) and "\n" not in str(error.value)
     assert check_runtime("eager", "fp32", "cpu").backend == "eager"  # the other backends do not need one

@@ -53,8 +53,9 @@ def test_eager_bf16_runner_is_close_and_returns_fp32(tiny_t, pair):
 def test_runtime_errors_are_one_line_usage_errors():
     with pytest.raises(UsageError, match="no bfloat16 convolutions"):
         check_runtime("onnxruntime", "bf16")
-    with pytest.raises(UsageError, match="--backend"):
+    with pytest.raises(UsageError, match="^backend: 'tensorrt' is not one of") as error:  # the library's word
         check_runtime("tensorrt", "fp32")
+    assert error.value.field == "backend"
 
 
 def test_info_measures_latency_with_a_backend(capsys):

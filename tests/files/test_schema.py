@@ -41,5 +41,5 @@ def test_safe_names_stay_in_their_folder(text, expected):
 
 
 def test_a_name_with_nothing_usable_is_refused():
-    with pytest.raises(UsageError, match="--names: '//' has no characters usable"):
-        safe_name("//", "--names")
+    with pytest.raises(UsageError, match="variant names: '//' has no characters usable"):
+        safe_name("//", "variant names")

@@ -40,7 +40,7 @@ def _evil(tmp_path, name="evil.pth"):
 
 def test_a_checkpoint_that_would_run_code_is_refused(tmp_path):
     path, marker = _evil(tmp_path)
-    with pytest.raises(CheckpointError, match=r"refused: it holds the Python object posix.system.*--trust-checkpoint"):
+    with pytest.raises(CheckpointError, match=r"refused: it holds the Python object posix.system.*load it as trusted"):
         load_checkpoint(fadnet_nas.build_model(SPEC), path)
     assert not marker.exists()
 
