@@ -12,6 +12,7 @@ import pytest
 import tomllib
 
 import fadnet_nas
+from fadnet_nas import cli
 from fadnet_nas.cli import VERBS
 
 from .helpers import ROOT
@@ -155,7 +156,7 @@ VOCABULARY = {
 # (deploy has a --precision of its own: the exported graph's float type, fp32 or fp16)
 SPELLING = {"size": ("--height", "--width"), "device": ("--device",), "out": ("-o", "--out"),
             "progress": ("--no-progress",), "json": ("--json",), "runtime": ("--backend",)}
-OLD_SPELLINGS = ("--size", "--synthetic-size", "--output", "--output-dir", "--quiet")
+OLD_SPELLINGS = ("--size", "--synthetic-size", "--output", "--output-dir", "--quiet", *cli.SUPERNET_OLD_SPELLINGS)
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))
@@ -179,9 +180,26 @@ def test_every_command_spells_the_shared_options_the_same_way(verb):
     ("profile", "--output-dir", ["--fit-published", "--output-dir", "d"], {"out": "d"}),
     ("evaluate", "--synthetic-size", ["--spec", "s", "--weights", "w", "--synthetic-size", "64x128"],
      {"synthetic_size": "64x128"}),
+    ("search", "--supernet-max", ["--budget-ms", "66", "--supernet-max", "2,2"], {"supernet_max_ratios": "2,2"}),
+    ("search", "--supernet-random", ["--budget-ms", "66", "--supernet-random", "2"], {"supernet_random_subnets": 2}),
+    ("search", "--supernet-val-samples", ["--budget-ms", "66", "--supernet-val-samples", "8"],
+     {"supernet_score_samples": 8}),
 ])
 def test_old_spellings_still_work_with_a_deprecation_warning(verb, old, args, expected, capsys):
     parsed = _parser(verb).parse_args(args)
     for key, value in expected.items():
         assert getattr(parsed, key) == value
     assert f"warning: {old} is deprecated; use " in capsys.readouterr().err
+
+
+def test_a_supernet_setting_has_one_definition_and_one_name_in_search_and_supernet():
+    search, supernet = _options(_parser("search")), _options(_parser("supernet"))
+    for name in cli.SUPERNET_SETTINGS:
+        ours, theirs = search[f"--supernet-{name}"], supernet[f"--{name}"]
+        assert (ours.type, ours.choices, ours.metavar) == (theirs.type, theirs.choices, theirs.metavar), name
+        if name not in ("root", "max-ratios"):  # (their defaults: OUT/supernets; the pairs within the budget)
+            assert (ours.default, ours.help.split("; deprecated")[0]) == (theirs.default, theirs.help), name
+    # search has no supernet option but these, and supernet spells none of them another way
+    assert {o for o in search if o.startswith("--supernet-")} == {f"--supernet-{n}" for n in cli.SUPERNET_SETTINGS}
+    dests = {a.dest for a in _parser("supernet")._actions}
+    assert {n.replace("-", "_") for n in cli.SUPERNET_SETTINGS} <= dests

@@ -20,6 +20,8 @@ from .numbers import (
     seed,
 )
 from .options import (
+    SUPERNET_OLD_SPELLINGS,
+    SUPERNET_SETTINGS,
     Formatter,
     Parser,
     Reporter,
@@ -28,15 +30,16 @@ from .options import (
     add_export_arguments,
     add_runtime_arguments,
     add_spec_argument,
+    add_supernet_arguments,
     parse_size,
     parser,
 )
 from .runner import VERBS, console, run
 
 __all__ = [
-    "FLAGS", "VERBS", "Formatter", "Number", "Parser", "Reporter", "add_common_arguments", "add_deprecated_alias",
-    "add_export_arguments", "add_runtime_arguments", "add_spec_argument", "command_message", "console",
-    "finite_positive_float", "flag_of",
-    "float_range", "fraction", "int_range", "nonneg_float", "nonneg_int", "parse_size", "parser", "pixels", "positive_int", "run",
-    "seed",
+    "FLAGS", "Formatter", "Number", "Parser", "Reporter", "SUPERNET_OLD_SPELLINGS", "SUPERNET_SETTINGS", "VERBS",
+    "add_common_arguments", "add_deprecated_alias", "add_export_arguments", "add_runtime_arguments",
+    "add_spec_argument", "add_supernet_arguments", "command_message", "console", "finite_positive_float", "flag_of",
+    "float_range", "fraction", "int_range", "nonneg_float", "nonneg_int", "parse_size", "parser", "pixels",
+    "positive_int", "run", "seed",
 ]

@@ -38,7 +38,7 @@ FLAGS: dict[str, str] = {
     "storage URL": "--storage",
     "study name": "--study-name",
     "supernet device": "--supernet-device",
-    "supernet max ratios": "--supernet-max",
+    "supernet max ratios": "--supernet-max-ratios",
     "synthetic size": "--synthetic-size",
     "target device": "--target",
     "training crop": "--train-height/--train-width",

@@ -1,4 +1,5 @@
-"""The options every command shares, defined once, and the deprecated spellings they replace.
+"""The options every command shares (and those two commands share), defined once, and the deprecated spellings
+they replace.
 
 One vocabulary for all commands:
 
@@ -15,7 +16,9 @@ One vocabulary for all commands:
 
 Old spellings still work and print a deprecation warning on stderr: ``--size HxW`` and ``--quiet``
 wherever size and progress are options, and the commands' own (``evaluate --synthetic-size``,
-``profile --output``/``--output-dir``), which they declare with :func:`add_deprecated_alias`.
+``profile --output``/``--output-dir``), which they declare with :func:`add_deprecated_alias`, and ``search``'s
+``--supernet-random``, ``--supernet-val-samples`` and ``--supernet-max`` (now spelled as ``supernet`` spells them,
+:func:`add_supernet_arguments`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 from ..errors import EXIT_BAD_INPUT, UsageError
-from .numbers import Number, pixels
+from .numbers import Number, finite_positive_float, fraction, nonneg_float, nonneg_int, pixels, positive_int
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -129,9 +132,11 @@ def add_spec_argument(p: argparse.ArgumentParser | argparse._ArgumentGroup, requ
                         "(fadnet-t, fadnet-s, fadnet-m, fadnet++)")
 
 
-def add_deprecated_alias(p: argparse.ArgumentParser, old: str, new: str, dest: str) -> None:
-    """Accept the old spelling ``old`` of option ``new`` (same ``dest``), with a warning, hidden from --help."""
-    p.add_argument(old, dest=dest, action=_deprecated(new), help=argparse.SUPPRESS)
+def add_deprecated_alias(p: argparse.ArgumentParser | argparse._ArgumentGroup, old: str, new: str, dest: str,
+                         type: Callable[[str], Any] | None = None) -> None:
+    """Accept the old spelling ``old`` of option ``new`` (same ``dest``, its values checked by ``type``), with a
+    warning, hidden from --help."""
+    p.add_argument(old, dest=dest, type=type, action=_deprecated(new), help=argparse.SUPPRESS)
 
 
 def parse_tiers(value: str) -> list[float]:
@@ -188,3 +193,67 @@ def add_runtime_arguments(p: argparse.ArgumentParser, what: str = "the network r
                    help=f"how {what}: PyTorch eager, torch.compile of the BatchNorm-folded model, or ONNX Runtime")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
                    help=f"arithmetic {what} in (bf16 uses the CPU's AMX/AVX-512 bf16 units where it has them)")
+
+
+#: the supernet's settings, as ``supernet`` spells them; ``search`` spells each ``--supernet-<name>``
+SUPERNET_SETTINGS = ("steps", "random-subnets", "distill", "warmup", "upper", "input-scaling", "amp", "grad-clip",
+                     "score-samples", "max-ratios", "device", "root")
+#: earlier spellings of ``search``'s supernet options, still accepted with a warning: old -> setting
+SUPERNET_OLD_SPELLINGS = {"--supernet-random": "random-subnets", "--supernet-val-samples": "score-samples",
+                          "--supernet-max": "max-ratios"}
+
+
+def add_supernet_arguments(p: argparse.ArgumentParser, prefix: str = "", *,
+                           cover: argparse._MutuallyExclusiveGroup | None = None, root_default: str | None = None) -> None:
+    """The options of ``supernet`` (``prefix=""``) and ``search`` (``prefix="supernet-"``) that say how a supernet is
+    trained and scored: one definition, each :data:`SUPERNET_SETTINGS` spelled ``--<prefix><name>``.
+
+    ``cover``: the group ``--<prefix>max-ratios`` joins (``supernet``: it or ``--budget-ms``). ``root_default``: where
+    supernets are kept unless told (None: ``OUT/supernets``, the command's ``-o/--out``). The deprecated spellings of
+    :data:`SUPERNET_OLD_SPELLINGS` with this prefix are accepted too, with a warning, and named in the new options' help.
+    """
+    from ..search.accuracy import SCORE_SAMPLES
+    from ..supernet.store import AMP_CHOICES, SupernetSettings
+    from ..supernet.training import UPPERS, Sandwich
+
+    def flag(name: str) -> str:
+        return f"--{prefix}{name}"
+
+    def formerly(name: str) -> str:
+        old = [o for o, setting in SUPERNET_OLD_SPELLINGS.items() if setting == name and o.startswith(f"--{prefix}")]
+        return f"; deprecated spelling: {', '.join(old)}" if prefix and old else ""
+
+    p.add_argument(flag("steps"), type=positive_int, default=SupernetSettings.steps,
+                   help="optimizer steps of a new supernet in all, its schedule scaled to them")
+    p.add_argument(flag("random-subnets"), type=nonneg_int, default=Sandwich.random_subnets,
+                   help="random subnets per step besides the largest and smallest" + formerly("random-subnets"))
+    p.add_argument(flag("distill"), type=nonneg_float, default=Sandwich.distill,
+                   help="weight of in-place distillation from the largest subnet's prediction (0: off)")
+    p.add_argument(flag("warmup"), type=fraction, default=Sandwich.warmup, metavar="FRACTION",
+                   help="fraction of the steps, from the start, that train the largest subnet alone")
+    p.add_argument(flag("upper"), choices=UPPERS, default=Sandwich.upper,
+                   help="the largest subnet of each step: the supernet's full width, or a maximal covered pair")
+    p.add_argument(flag("input-scaling"), type=nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
+                   help="scale each narrower input slice by (widest width / active width) ** P (0: plain slices)")
+    p.add_argument(flag("amp"), choices=tuple(AMP_CHOICES), default="auto",
+                   help="mixed precision of the supernet's training: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 "
+                        "on the CPU), off")
+    p.add_argument(flag("grad-clip"), type=finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
+                   help="clip each sandwich step's summed gradients to this total norm (default: none)")
+    p.add_argument(flag("score-samples"), type=positive_int, default=None, metavar="N",
+                   help=f"validation pairs each subnet's score is the EPE over (default {SCORE_SAMPLES}; made once, kept in "
+                        "memory, about 1 MB a pair)" + formerly("score-samples"))
+    (cover or p).add_argument(flag("max-ratios"), default=None, metavar="E,D",
+                              help="cover every pair of the space up to E,D" + ("" if cover else " (default: the pairs "
+                                   "whose latency could meet the budget)") + formerly("max-ratios"))
+    p.add_argument(flag("device"), default="auto",
+                   help="where the supernet trains and scores: auto (CUDA if available, under torchrun each process's "
+                        "local GPU; else CPU), cpu, cuda or cuda:N")
+    p.add_argument(flag("root"), default=root_default, metavar="DIR",
+                   help="where trained supernets are kept and looked for" + ("" if root_default else
+                                                                              " (default: OUT/supernets, OUT the -o/--out)"))
+    types = {a.dest: a.type for a in p._actions}
+    for old, setting in SUPERNET_OLD_SPELLINGS.items():
+        if old.startswith(f"--{prefix}") and prefix:
+            dest = f"{prefix}{setting}".replace("-", "_")
+            add_deprecated_alias(p, old, flag(setting), dest, types[dest])

@@ -24,11 +24,10 @@ from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import resolve_space_path
-from ..supernet.store import AMP_CHOICES, SupernetSettings
-from ..supernet.training import UPPERS, Sandwich
+from ..supernet.store import AMP_CHOICES
+from ..supernet.training import Sandwich
 from .accuracy import (
     RATIO_KEYS,
-    SCORE_SAMPLES,
     ProxyAccuracy,
     SupernetAccuracy,
     pairs_up_to,
@@ -39,6 +38,22 @@ from .accuracy import (
 )
 from .export import export_report, export_study
 from .objective import SearchObjective
+from .plan import (
+    DEFAULT_PROXY_STEPS,
+    DEFAULT_TRIALS,
+    QUICK,
+    choose_sampler,
+    feasible_grid_trials,
+    grid_size,
+    proxy_config,
+    proxy_steps,
+    queue_pairs,
+    record_accuracy,
+    score_samples,
+    study_name,
+    supernet_settings,
+    trial_count,
+)
 from .proxy import ProxyConfig, constant_epe
 from .study import (
     DEFAULT_STORAGE,
@@ -51,11 +66,6 @@ from .study import (
     requeue_interrupted,
     run_search,
 )
-
-DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # the TPE default (proxy training: 12 min on 2 cores)
-QUICK = dict(trials=4, proxy_steps=4, train_samples=4, val_samples=2)
-#: --quick's supernet: a smoke test of the whole path in seconds
-QUICK_SUPERNET = dict(steps=4, crop=(64, 128), train_samples=4, val_samples=2, calibration_batches=1, batch_size=2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,33 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "recalibrated, seconds each; a matching trained one under --supernet-root is reused, else one "
                         "is trained first; supernet:PATH: that trained supernet folder; proxy: train every candidate "
                         "from scratch for --proxy-steps (minutes each)")
-    p.add_argument("--supernet-root", default=None, metavar="DIR",
-                   help="where trained supernets are kept and looked for (default: <--out>/supernets)")
-    p.add_argument("--supernet-steps", type=cli.positive_int, default=SupernetSettings.steps,
-                   help=f"training steps of a new supernet, the four-round schedule scaled to them (default "
-                        f"{SupernetSettings.steps})")
-    p.add_argument("--supernet-random", type=cli.nonneg_int, default=Sandwich.random_subnets,
-                   help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
-    p.add_argument("--supernet-distill", type=cli.nonneg_float, default=Sandwich.distill,
-                   help="weight of in-place distillation from the largest subnet (default 0: off)")
-    p.add_argument("--supernet-warmup", type=cli.fraction, default=Sandwich.warmup, metavar="FRACTION",
-                   help=f"fraction of the steps that train the largest subnet alone (default {Sandwich.warmup:g})")
-    p.add_argument("--supernet-upper", choices=UPPERS, default=Sandwich.upper,
-                   help=f"the largest subnet of each step: full width or a maximal covered pair (default {Sandwich.upper})")
-    p.add_argument("--supernet-input-scaling", type=cli.nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
-                   help="scale each narrower input slice by (widest width / active width) ** P "
-                        f"(default {SupernetSettings.input_scaling:g})")
-    p.add_argument("--supernet-amp", choices=tuple(AMP_CHOICES), default="auto",
-                   help="mixed precision of a supernet trained for the search: auto (fp16 on CUDA, fp32 on the CPU), "
-                        "on (also bf16 on the CPU), off")
-    p.add_argument("--supernet-grad-clip", type=cli.finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
-                   help="clip each sandwich step's summed gradients to this total norm (default: none)")
-    p.add_argument("--supernet-val-samples", type=cli.positive_int, default=None, metavar="N",
-                   help=f"validation pairs each candidate's supernet score is the EPE over (default {SCORE_SAMPLES}; "
-                        "made once, kept in memory, about 1 MB a pair)")
-    p.add_argument("--supernet-max", default=None, metavar="E,D",
-                   help="cover every pair up to E,D (default: the pairs whose latency could meet the budget)")
-    p.add_argument("--supernet-device", default="auto", help="torch device the supernet trains and scores on")
+    cli.add_supernet_arguments(p, "supernet-")
     p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna RDB storage URL (SQLite, PostgreSQL ...)")
     p.add_argument("--study-name", default=None, help="study to create or resume; default: derived from space, "
                                                       "device, budget and resolution")
@@ -155,21 +139,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_runtime(args.backend, precision, target.torch_device)
     label = target.label
     kind, supernet_path = parse_accuracy(args.accuracy)
-    sampler = args.sampler
-    feasible_grid = sampler == "auto" and kind == "supernet"
-    if sampler == "auto":
-        sampler = "tpe"
-    grid_points = math.prod(len(d.values()) for d in space.params.values()) * len(space.precisions or (None,))
-    trials = args.trials or (QUICK["trials"] if args.quick else grid_points if sampler == "grid" else DEFAULT_TRIALS)
-    steps = args.proxy_steps or (QUICK["proxy_steps"] if args.quick else DEFAULT_PROXY_STEPS)
+    sampler, feasible_grid = choose_sampler(args.sampler, kind)
+    trials = trial_count(args.trials, sampler, space, args.quick)
     try:  # a bad --proxy-data fails here, in one line, before the study opens
         build_dataset(args.proxy_data, "train", what="proxy data")
     except DataError as exc:
         raise UsageError(str(exc), field=exc.field) from None
     proxy_device = resolve_device(args.proxy_device, profiles=False, what="proxy device").torch_device
     crop = check_size(args.proxy_height, args.proxy_width, "proxy crop", exact=True)
-    proxy = ProxyConfig(steps=steps, device=str(proxy_device), data=args.proxy_data, crop=crop,
-                        **({k: QUICK[k] for k in ("train_samples", "val_samples")} if args.quick else {}))
+    proxy = proxy_config(proxy_steps(args.proxy_steps, args.quick), str(proxy_device), args.proxy_data, crop, args.quick)
     resolution = f"{args.height}x{args.width}"
     short = label.split(":", 1)[-1]
     prefix = safe_name(args.names or f"{short}-{args.budget_ms:g}ms", "variant names")
@@ -180,17 +158,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the sampler draws only what the supernet can score: the pairs within its widths
         space = space.up_to(dict(zip(RATIO_KEYS, accuracy.trained.settings.widest)))
         if sampler == "grid" and not args.trials:
-            trials = math.prod(len(d.values()) for d in space.params.values()) * len(space.precisions or (None,))
+            trials = grid_size(space)
         constant = accuracy.constant_epe()
-        tag = f"-sn{accuracy.trained.content_hash[:8]}"
     else:
         accuracy = ProxyAccuracy(proxy)
         constant = constant_epe(proxy, base.max_disp)
-        tag = ""
-    if space.precisions or (args.backend, args.precision) != ("eager", "fp32"):  # latencies of another runtime
-        tag += f"-{args.backend}-{'+'.join(space.precisions or (args.precision,))}"
-    name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}{tag}"
-                                        + ("-quick" if args.quick else ""))
+    name = args.study_name or study_name(space, label, args.budget_ms, args.height, args.width, accuracy, args.backend,
+                                         args.precision, args.quick)
     settings = SearchSettings(args.budget_ms, label, resolution, space.name, accuracy.settings(), args.prune_factor)
     if not math.isfinite(constant):
         raise UsageError(f"--proxy-data {args.proxy_data}: a constant guess scores EPE {constant} on its validation "
@@ -198,16 +172,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
     study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
-    if "proxy_constant_epe" not in study.user_attrs:
-        study.set_user_attr("proxy_constant_epe", constant)
-        study.set_user_attr("accuracy_floor_epe", constant)
-        study.set_user_attr("accuracy_source", accuracy.source)
-        if kind == "supernet":
-            study.set_user_attr("supernet_folder", str(accuracy.trained.folder.resolve()))
+    record_accuracy(study, constant, accuracy)
     if feasible_grid:
         per_pair = len(space.precisions or (None,))
-        trials = args.trials or (min(QUICK["trials"], len(covered) * per_pair) if args.quick else len(covered) * per_pair)
-        queued = _enqueue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
+        trials = feasible_grid_trials(args.trials, len(covered), space, args.quick)
+        queued = queue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
         if queued:
             report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
     elif created and sampler != "grid" and not args.no_published:
@@ -235,40 +204,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     return EXIT_OK
 
 
-def _enqueue_pairs(study: optuna.Study, pairs: list[tuple[int, int]], precisions: tuple[str, ...] | None = None) -> int:
-    """Queue the (E, D) pairs (in each of ``precisions``, if the space searches them) the study has not tried or
-    queued yet (a resumed study queues nothing twice)."""
-    keys = ("encoder_ratio", "decoder_ratio", "precision")
-    trials = study.get_trials(deepcopy=False)
-    seen = {tuple(t.params.get(k) for k in keys) for t in trials}
-    seen |= {tuple(t.system_attrs.get("fixed_params", {}).get(k) for k in keys) for t in trials}
-    fresh = [(e, d, p) for e, d in pairs for p in (precisions or (None,)) if (e, d, p) not in seen]
-    for e, d, p in fresh:
-        params = {"encoder_ratio": e, "decoder_ratio": d, **({"precision": p} if p else {})}
-        study.enqueue_trial(params, user_attrs={"queued": "feasible-grid"})
-    return len(fresh)
-
-
 def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: Target,
               log: Callable[[str], None]) -> tuple[SupernetAccuracy, list[tuple[int, int]]]:
     """The search's supernet and the pairs it covers: found, given or trained."""
-    if args.supernet_max:
-        pairs = pairs_up_to(space, base, args.supernet_max, "supernet max ratios")
+    if args.supernet_max_ratios:
+        pairs = pairs_up_to(space, base, args.supernet_max_ratios, "supernet max ratios")
     else:
         pairs = supernet_pairs(space, base, target, args.budget_ms, args.height, args.width, args.backend, args.precision)
     if not pairs:
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
-    quick = QUICK_SUPERNET if args.quick else {}
-    settings = SupernetSettings(base, tuple(pairs), data=args.proxy_data, steps=quick.get("steps", args.supernet_steps),
-                                sandwich=Sandwich(args.supernet_random, args.supernet_distill, args.supernet_warmup, args.supernet_upper),
-                                input_scaling=args.supernet_input_scaling, amp=AMP_CHOICES[args.supernet_amp],
-                                grad_clip=args.supernet_grad_clip,
-                                **{k: v for k, v in quick.items() if k != "steps"})
+    sandwich = Sandwich(args.supernet_random_subnets, args.supernet_distill, args.supernet_warmup, args.supernet_upper)
+    settings = supernet_settings(base, pairs, args.proxy_data, args.supernet_steps, sandwich, args.supernet_input_scaling,
+                                 AMP_CHOICES[args.supernet_amp], args.supernet_grad_clip, args.quick)
     device = str(resolve_device(args.supernet_device, profiles=False, what="supernet device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"
-    score_samples = args.supernet_val_samples or quick.get("val_samples", SCORE_SAMPLES)
     accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log,
-                                 score_samples)
+                                 score_samples(args.supernet_score_samples, args.quick))
     return accuracy, [p for p in pairs if accuracy.covers(base.replace(encoder_ratio=p[0], decoder_ratio=p[1]))]
 
 

@@ -28,51 +28,28 @@ from ..search.accuracy import SCORE_SAMPLES, SupernetAccuracy, pairs_up_to, supe
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import resolve_space_path
 from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
-from .training import UPPERS, Sandwich
+from .training import Sandwich
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.supernet", __doc__)
-    cli.add_common_arguments(p, size=(576, 960), size_help="the resolution --budget-ms is priced at", device="auto",
-                             device_help="where to train (under torchrun, auto is the process's local GPU)",
-                             progress=True, json_output=True)
+    cli.add_common_arguments(p, size=(576, 960), size_help="the resolution --budget-ms is priced at", progress=True,
+                             json_output=True)
     p.add_argument("--space", default="ratio-pairs", metavar="FILE", help="search space whose pairs it covers (ratio-pairs)")
     cover = p.add_mutually_exclusive_group(required=True)
     cover.add_argument("--budget-ms", type=cli.finite_positive_float,
                        help="cover the pairs of the space that could meet this latency on --target")
-    cover.add_argument("--max-ratios", metavar="E,D", help="cover every pair of the space up to E,D")
     p.add_argument("--target", default="agx",
                    help="device or profile --budget-ms is priced on (as search --device; default agx)")
     p.add_argument("--data", default="synthetic", help="training data (as train --data; default: the embedded synthetic set)")
     p.add_argument("--schedule", default="synthetic", help="schedule YAML file or built-in (default synthetic)")
-    p.add_argument("--steps", type=cli.positive_int, default=SupernetSettings.steps,
-                   help=f"optimizer steps in all, the schedule scaled to them (default {SupernetSettings.steps})")
     p.add_argument("--train-height", type=cli.pixels, default=SupernetSettings.crop[0], help="training crop height")
     p.add_argument("--train-width", type=cli.pixels, default=SupernetSettings.crop[1], help="training crop width")
     p.add_argument("--batch-size", type=cli.positive_int, default=SupernetSettings.batch_size, help="samples per step per process")
-    p.add_argument("--random-subnets", type=cli.nonneg_int, default=Sandwich.random_subnets,
-                   help=f"random subnets per step besides the largest and smallest (default {Sandwich.random_subnets})")
-    p.add_argument("--distill", type=cli.nonneg_float, default=Sandwich.distill,
-                   help="weight of in-place distillation from the largest subnet's prediction (default 0: off)")
-    p.add_argument("--warmup", type=cli.fraction, default=Sandwich.warmup, metavar="FRACTION",
-                   help="fraction of the steps, from the start, that train the largest subnet alone (default "
-                        f"{Sandwich.warmup:g})")
-    p.add_argument("--upper", choices=UPPERS, default=Sandwich.upper,
-                   help="the largest subnet of each step: the supernet's full width, or a maximal covered pair "
-                        f"(default {Sandwich.upper})")
-    p.add_argument("--input-scaling", type=cli.nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
-                   help="scale each narrower input slice by (widest width / active width) ** P "
-                        f"(default {SupernetSettings.input_scaling:g}; 0: plain slices)")
-    p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
-                   help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
-    p.add_argument("--grad-clip", type=cli.finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
-                   help="clip each step's summed gradients to this total norm (default: none)")
     p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, subnet draws and initial weights")
-    p.add_argument("--root", default=str(DEFAULT_ROOT), help=f"where supernets are kept (default {DEFAULT_ROOT})")
+    cli.add_supernet_arguments(p, cover=cover, root_default=str(DEFAULT_ROOT))
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
                    help="after training, score these specs (files or variant names) as the search would")
-    p.add_argument("--score-samples", type=cli.positive_int, default=SCORE_SAMPLES, metavar="N",
-                   help=f"validation pairs each --score is the EPE over (default {SCORE_SAMPLES}, as the search)")
     return p
 
 
@@ -126,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     scores = []
     if specs:
-        estimate = SupernetAccuracy(trained, device, args.score_samples)
+        estimate = SupernetAccuracy(trained, device, args.score_samples or SCORE_SAMPLES)
         for spec in specs:
             if not estimate.covers(spec):
                 raise UsageError(f"--score: {spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) is not a subnet "

@@ -142,7 +142,7 @@ def test_the_reported_cases_are_refused_in_one_line(verb, argv, message, capsys)
 
 @pytest.mark.parametrize("verb, argv, message", [
     ("search", ["--tiers", "nan"], "--tiers: expected positive milliseconds"),
-    ("search", ["--supernet-max=-1,-1"], "--supernet-max: '-1,-1': E and D must be at least 1"),
+    ("search", ["--supernet-max-ratios=-1,-1"], "--supernet-max-ratios: '-1,-1': E and D must be at least 1"),
     ("supernet", ["--max-ratios", "0,4"], "--max-ratios: '0,4': E and D must be at least 1"),
     ("profile", ["--name", "p", "-o", "p.yaml", "--calibration", "0:1,2:2"], "--calibration: '0:1': E and D must be"),
     ("train", ["--data", "synthetic:-1"], "--data 'synthetic:-1': synthetic takes no path, only an optional sample count"),

@@ -173,7 +173,7 @@ def test_with_a_supernet_trials_are_drawn_within_its_widths(tmp_path, monkeypatc
     monkeypatch.setattr(SupernetAccuracy, "weights", lambda self, spec: build_model(spec).state_dict())
     storage = f"sqlite:///{tmp_path / 's.db'}"
     args = ["--budget-ms", "1e5", "--device", "agx", "--space", str(space), "--storage", storage, "-o", str(tmp_path / "out"),
-            "--no-progress", "--study-name", "s", "--accuracy", f"supernet:{folder}", "--supernet-max", "2,2",
+            "--no-progress", "--study-name", "s", "--accuracy", f"supernet:{folder}", "--supernet-max-ratios", "2,2",
             "--sampler", "random", "--trials", "12", "--seed", "3"]
     assert fadnet_nas.cli.run(search_main, args) == 0
     trials = optuna.load_study(study_name="s", storage=storage).trials

@@ -185,7 +185,7 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip: must be greater than 0"),
-                                                      ("--supernet-val-samples", "0", "--supernet-val-samples: must be at least 1")])
+                                                      ("--supernet-score-samples", "0", "--supernet-score-samples: must be at least 1")])
 def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, message):
     proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", flag, value,
                            "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
@@ -357,7 +357,7 @@ def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_a
     fadnet_nas.load_checkpoint(model, tmp_path / "studies" / entry["weights"])
     # a tighter budget needs only narrower subnets: the same supernet is reused, nothing is trained; scored over
     # more validation pairs than its own, the trials say so in their cache key
-    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40", "--supernet-val-samples", "3"]) == 0
+    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40", "--supernet-score-samples", "3"]) == 0
     out = capsys.readouterr().out
     assert f"reusing supernet {supernet_hash}" in out and "training supernet" not in out
     assert f"scored by the supernet {supernet_hash} on 3 validation pairs" in out

@@ -84,7 +84,7 @@ def tiny_space(tmp_path):
 def search_args(tmp_path, space, folder, *extra):
     return ["--budget-ms", "1e5", "--device", "agx", "--space", str(space), "--storage", f"sqlite:///{tmp_path / 's.db'}",
             "-o", str(tmp_path / "out"), "--no-progress", "--study-name", "s", "--accuracy", f"supernet:{folder}",
-            "--supernet-max", "2,2", "--supernet-val-samples", "2", *extra]
+            "--supernet-max-ratios", "2,2", "--supernet-score-samples", "2", *extra]
 
 
 @pytest.mark.parametrize("broken", ["nan weights", "no pairs"])
