@@ -130,12 +130,12 @@ def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]]
         f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
     profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
                         balance_source=source, created_by=created_by)
-    kernel_model = KernelLatencyModel.calibrate(recordings, [p.latency_ms for p in points]) if kernel_level else None
+    kernel_model = KernelLatencyModel.calibrate(recordings, [p.latency_ms for p in points], (height, width)) \
+        if kernel_level else None
     if kernel_model is not None:  # its in-sample errors replace the roofline's
         fit_errors = tuple(kernel_model.predict_ms(r) / p.latency_ms - 1.0 for r, p in zip(recordings, points))
         profile = dataclasses.replace(profile, fit_errors=fit_errors, loo_errors=())
-    profile = dataclasses.replace(profile, backend=runtime.backend, precision=runtime.precision, kernel_model=kernel_model,
-                                  kernel_size=(height, width) if kernel_level else None)
+    profile = dataclasses.replace(profile, backend=runtime.backend, precision=runtime.precision, model=kernel_model)
     held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out", runtime) \
         if holdout else []
     rows = []
@@ -150,15 +150,15 @@ def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]]
 
 def format_report(profile: DeviceProfile) -> str:
     """The text ``python -m fadnet_nas.profile`` prints: the model, every point, the errors."""
-    m = profile.model
+    m = profile.roofline
     lines = [f"profile '{profile.name}': {profile.description}",
              f"model    P {m.macs_per_s / 1e9:.1f} GMAC/s, B {m.bytes_per_s / 1e9:.2f} GB/s "
              f"(balance {m.balance_macs_per_byte:.2f} MAC/byte, {m.balance_source}), "
              f"overhead {m.overhead_ms_per_layer * 1e3:.2f} us/layer"]
-    if profile.kernel_model is not None:
-        k = profile.kernel_model
+    k = profile.model
+    if isinstance(k, KernelLatencyModel):
         lines[-1] = lines[-1].replace("model    ", "roofline ")
-        lines.append(f"model    kernel-level at {profile.kernel_size[0]}x{profile.kernel_size[1]}: "
+        lines.append(f"model    kernel-level at {k.size[0]}x{k.size[1]}: "
                      f"{len(k.predictor.groups)} kernel groups, {len(k.predictor.kinds)} kinds; scale {k.scale:.3f}, "
                      f"overhead {k.overhead_ms_per_op * 1e3:.1f} us/op ({profile.backend}/{profile.precision})")
     for point, fit_error, loo in zip(profile.points, profile.fit_errors, list(profile.loo_errors) or [None] * len(profile.points)):

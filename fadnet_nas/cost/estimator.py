@@ -166,7 +166,7 @@ class FlopBound:
     def peak(self) -> float:
         if self.peak_macs_per_s is None:
             dtype = torch.bfloat16 if self.precision == "bf16" else torch.float32
-            self.peak_macs_per_s = (self.target.profile.model.macs_per_s if self.target.is_profile
+            self.peak_macs_per_s = (self.target.profile.roofline.macs_per_s if self.target.is_profile
                                     else measure_peak_macs_per_s(self.target.torch_device, dtype=dtype))
         return self.peak_macs_per_s
 

@@ -36,13 +36,14 @@ from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 
 from ..errors import ProfileError
 from ..files import Fields
+from ..spec.spec import MAX_INPUT_SIZE
 from .dispatch import TorchDispatchMode, op_name, returns_an_input, tensors_in
 
 CONV_KINDS = ("conv", "deconv")
@@ -282,15 +283,24 @@ def _coefficients(fields: Fields, key: str, value: Any, count: int) -> list[floa
 
 @dataclass
 class KernelLatencyModel:
-    """``latency = scale · Σ predicted kernel times + overhead · n_ops`` (milliseconds; see the module docstring)."""
+    """``latency = scale · Σ predicted kernel times + overhead · n_ops`` (milliseconds; see the module docstring).
+
+    A :class:`~fadnet_nas.cost.profiles.LatencyModel`: a device profile predicts with it where it has one.
+    """
+
+    file_key: ClassVar[str] = "kernel_model"
 
     predictor: KernelPredictor
     scale: float = 1.0
     overhead_ms_per_op: float = 0.0
+    #: the resolution it was calibrated at (other sizes fall back to its per-kind fits)
+    size: tuple[int, int] | None = None
 
     @classmethod
-    def calibrate(cls, recordings: Sequence[Recording], whole_ms: Sequence[float]) -> KernelLatencyModel:
-        """Fit the predictor on every recording's kernels, then scale and overhead on the whole-forward times."""
+    def calibrate(cls, recordings: Sequence[Recording], whole_ms: Sequence[float],
+                  size: tuple[int, int] | None = None) -> KernelLatencyModel:
+        """Fit the predictor on every recording's kernels, then scale and overhead on the whole-forward times
+        (recorded at ``size``)."""
         predictor = KernelPredictor.fit([k for r in recordings for k in r.kernels])
         sums = np.array([predictor.predict_sum(r) * 1e3 for r in recordings])
         ops = np.array([r.n_ops for r in recordings], dtype=float)
@@ -301,14 +311,21 @@ class KernelLatencyModel:
         if overhead < 0 or scale <= 0:  # keep it physical: no negative per-op cost
             overhead = 0.0
             scale = float(np.sum(sums * y * weights**2) / np.sum((sums * weights) ** 2))
-        return cls(predictor, float(scale), float(overhead))
+        return cls(predictor, float(scale), float(overhead), size)
 
     def predict_ms(self, recording: Recording) -> float:
         return self.scale * self.predictor.predict_sum(recording) * 1e3 + self.overhead_ms_per_op * recording.n_ops
 
+    def predict_spec_ms(self, spec: Any, height: int, width: int, precision: str = "fp32", costs: Any = None) -> float:
+        """Predicted latency of ``spec``: its kernels, recorded on the meta device (``costs`` are not needed)."""
+        return self.predict_ms(spec_kernels_of(spec, height, width, precision))
+
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "kernel-level", "scale": self.scale, "overhead_ms_per_op": self.overhead_ms_per_op,
+        data = {"kind": "kernel-level", "scale": self.scale, "overhead_ms_per_op": self.overhead_ms_per_op,
                 "predictor": self.predictor.to_dict()}
+        if self.size is not None:
+            data["height"], data["width"] = self.size
+        return data
 
     @classmethod
     def from_dict(cls, data: Any, fields: Fields | None = None) -> KernelLatencyModel:
@@ -319,9 +336,11 @@ class KernelLatencyModel:
                        required=("scale", "overhead_ms_per_op", "predictor"))
         if data.get("kind", "kernel-level") != "kernel-level":
             raise fields.fail("kind", f"expected 'kernel-level', got {data['kind']!r}")
+        size = (fields.integer("height", fields.present(data, "height"), maximum=MAX_INPUT_SIZE),
+                fields.integer("width", fields.present(data, "width"), maximum=MAX_INPUT_SIZE))
         return cls(KernelPredictor.from_dict(data["predictor"], fields.at("predictor")),
                    fields.number("scale", data["scale"], positive=True),
-                   fields.number("overhead_ms_per_op", data["overhead_ms_per_op"], minimum=0.0))
+                   fields.number("overhead_ms_per_op", data["overhead_ms_per_op"], minimum=0.0), size)
 
 
 def spec_kernels_of(spec: Any, height: int, width: int, precision: str = "fp32") -> Recording:

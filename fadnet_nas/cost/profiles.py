@@ -43,7 +43,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import yaml
@@ -53,6 +53,7 @@ from ..files import Fields, atomic_write_text, read_yaml
 from ..files.resources import BundledFiles
 from ..spec import Spec, spec_from_dict
 from ..spec.spec import MAX_INPUT_SIZE
+from .kernels import KernelLatencyModel
 from .layers import SpecCosts, spec_costs
 
 FORMAT = "fadnet_nas.device_profile/1"
@@ -90,9 +91,32 @@ class LatencyPoint:
         return data
 
 
+class LatencyModel(Protocol):
+    """What a device profile predicts with: the per-layer roofline (:class:`RooflineModel`) or the kernel-level
+    model (:class:`~fadnet_nas.cost.kernels.KernelLatencyModel`).
+
+    The contract: :meth:`predict_spec_ms` returns the eval-mode latency in milliseconds of one forward of ``spec``
+    at ``height x width`` (multiples of 64) run in ``precision``, computed from the spec alone (shapes, never a
+    forward on a real device), the same value every call; ``costs``, when given, are that spec's
+    :func:`~fadnet_nas.cost.layers.spec_costs` at that size, which a model may use instead of computing them. A
+    model is immutable once calibrated. :meth:`to_dict` is what the profile file stores under :attr:`file_key`,
+    and the model's ``from_dict`` reads it back, checked.
+    """
+
+    #: the key of a profile file the model is stored under (``model``, ``kernel_model``)
+    file_key: ClassVar[str]
+
+    def predict_spec_ms(self, spec: Spec, height: int, width: int, precision: str = "fp32",
+                        costs: SpecCosts | None = None) -> float: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+
 @dataclass(frozen=True)
-class LatencyModel:
-    """``sum_l max(macs_l / P, bytes_l / B) + n_layers * c0``; see the module docstring."""
+class RooflineModel:
+    """``sum_l max(macs_l / P, bytes_l / B) + n_layers * c0``; see the module docstring. A :class:`LatencyModel`."""
+
+    file_key: ClassVar[str] = "model"
 
     macs_per_s: float  # P
     bytes_per_s: float  # B
@@ -103,6 +127,11 @@ class LatencyModel:
     @property
     def balance_macs_per_byte(self) -> float:
         return self.macs_per_s / self.bytes_per_s
+
+    def predict_spec_ms(self, spec: Spec, height: int, width: int, precision: str = "fp32",
+                        costs: SpecCosts | None = None) -> float:
+        """Predicted latency from the per-layer costs (the precision is in ``bytes_per_element``, fixed when fitted)."""
+        return self.predict_costs_ms(costs or spec_costs(spec, height, width))
 
     def predict_costs_ms(self, costs: SpecCosts) -> float:
         macs, elements = (np.asarray(a) for a in costs.arrays())
@@ -177,7 +206,7 @@ def _choose_balance(rows, prior: tuple[float, float] | None) -> float:  # noqa: 
 
 
 def fit(points: Sequence[LatencyPoint], balance: float | None = None, bytes_per_element: float = 4.0,
-        balance_source: str | None = None, balance_prior: tuple[float, float] | None = None) -> LatencyModel:
+        balance_source: str | None = None, balance_prior: tuple[float, float] | None = None) -> RooflineModel:
     """Fit the latency model to ``points``.
 
     ``balance`` (MACs per byte) fixes ``P / B`` (2 points suffice); otherwise it is searched on
@@ -199,10 +228,10 @@ def fit(points: Sequence[LatencyPoint], balance: float | None = None, bytes_per_
         # nothing scales with size in these points: keep a tiny rate so the model stays defined
         seconds_per_mac = 1e-18
     macs_per_s = 1.0 / seconds_per_mac
-    return LatencyModel(macs_per_s, macs_per_s / balance, overhead, bytes_per_element, source)
+    return RooflineModel(macs_per_s, macs_per_s / balance, overhead, bytes_per_element, source)
 
 
-def relative_errors(model: LatencyModel, points: Sequence[LatencyPoint]) -> list[float]:
+def relative_errors(model: RooflineModel, points: Sequence[LatencyPoint]) -> list[float]:
     """(predicted - measured) / measured for every point."""
     return [model.predict_costs_ms(p.costs()) / p.latency_ms - 1.0 for p in points]
 
@@ -227,11 +256,15 @@ def mape(errors: Sequence[float]) -> float:
 
 @dataclass(frozen=True)
 class DeviceProfile:
-    """A named device's latency model, the points behind it and how well it predicts them."""
+    """A named device's latency model, the points behind it and how well it predicts them.
+
+    ``roofline`` is always fitted on the points; ``model`` is what predicts: the roofline itself, or a
+    kernel-level model where the profile was built with one (``python -m fadnet_nas.profile`` on an eager backend).
+    """
 
     name: str
     description: str
-    model: LatencyModel
+    roofline: RooflineModel
     points: tuple[LatencyPoint, ...]
     loo_errors: tuple[float, ...] = ()  # leave-one-out relative errors, one per point
     fit_errors: tuple[float, ...] = ()  # in-sample relative errors, one per point
@@ -241,24 +274,20 @@ class DeviceProfile:
     path: Path | None = field(default=None, compare=False)  # where it was loaded from
     backend: str = "eager"  # what the points were measured with (fadnet_nas.deploy.runtime)
     precision: str = "fp32"
-    #: the kernel-level model (fadnet_nas.cost.kernels) where the profile was built with one; it then predicts
-    kernel_model: Any = None
-    #: the resolution the kernel model was calibrated at (other sizes fall back to its per-kind fits)
-    kernel_size: tuple[int, int] | None = None
+    #: the model that predicts (None: the roofline)
+    model: LatencyModel = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.model is None:
+            object.__setattr__(self, "model", self.roofline)
 
     def predict_spec_ms(self, spec: Spec, height: int, width: int, costs: SpecCosts | None = None) -> float:
-        """Predicted latency of ``spec``: by the kernel-level model when the profile has one, else the roofline."""
-        if self.kernel_model is not None:
-            from .kernels import spec_kernels_of
-
-            value = self.kernel_model.predict_ms(spec_kernels_of(spec, height, width, self.precision))
-        else:
-            value = self.model.predict_costs_ms(costs or spec_costs(spec, height, width))
+        """Predicted latency of ``spec`` by the profile's :attr:`model`."""
+        value = self.model.predict_spec_ms(spec, height, width, self.precision, costs)
         if not (math.isfinite(value) and value > 0):  # the fields are checked when loaded; their sum must be a time too
-            model = "kernel_model" if self.kernel_model is not None else "model"
-            raise ProfileError(f"{self.path or f'built-in profile {self.name!r}'}: {model}: predicts {value} ms for "
-                               f"{spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) at {height}x{width}, not a "
-                               "latency; measure the device again with python -m fadnet_nas.profile")
+            raise ProfileError(f"{self.path or f'built-in profile {self.name!r}'}: {self.model.file_key}: predicts {value} "
+                               f"ms for {spec.name} (E={spec.encoder_ratio} D={spec.decoder_ratio}) at {height}x{width}, "
+                               "not a latency; measure the device again with python -m fadnet_nas.profile")
         return value
 
     def require_runtime(self, runtime: Any) -> None:
@@ -289,9 +318,9 @@ class DeviceProfile:
         if self.datasheet:
             data["datasheet"] = dict(self.datasheet)
         data["runtime"] = {"backend": self.backend, "precision": self.precision}
-        data["model"] = self.model.to_dict()
-        if self.kernel_model is not None:
-            data["kernel_model"] = {**self.kernel_model.to_dict(), "height": self.kernel_size[0], "width": self.kernel_size[1]}
+        data[RooflineModel.file_key] = self.roofline.to_dict()
+        if self.model is not self.roofline:
+            data[self.model.file_key] = self.model.to_dict()
         data["accuracy"] = {
             "loo_errors": [round(e, 6) for e in self.loo_errors],
             "loo_mape_percent": round(self.loo_mape, 3) if self.loo_errors else None,
@@ -325,6 +354,10 @@ def calibrate(name: str, description: str, points: Sequence[LatencyPoint], balan
 
 # ------------------------------------------------------------------------------------ loading
 
+#: the models a profile file may hold besides its roofline, each under its :attr:`LatencyModel.file_key`
+PREDICTORS: tuple[type, ...] = (KernelLatencyModel,)
+
+
 def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
     """Validate a parsed profile file; errors name ``source`` and the key."""
     fields = Fields(source, error=ProfileError)
@@ -345,7 +378,7 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
     def model_number(key: str, **bounds: Any) -> float:
         return model_fields.number(key, model_fields.present(model_data, key), **bounds)
 
-    model = LatencyModel(
+    roofline = RooflineModel(
         macs_per_s=model_number("macs_per_s", positive=True),
         bytes_per_s=model_number("bytes_per_s", positive=True),
         overhead_ms_per_layer=model_number("overhead_ms_per_layer", minimum=0.0),
@@ -402,17 +435,12 @@ def profile_from_dict(data: Any, source: str = "<profile>") -> DeviceProfile:
         raise fields.fail("runtime.backend", f"expected one of {', '.join(BACKENDS)}, got {backend!r}")
     if precision not in PRECISIONS:
         raise fields.fail("runtime.precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}")
-    kernel_model, kernel_size = None, None
-    if data.get("kernel_model") is not None:
-        from .kernels import KernelLatencyModel
-
-        raw, at = data["kernel_model"], fields.at("kernel_model")
-        kernel_model = KernelLatencyModel.from_dict(raw, at)
-        kernel_size = (at.integer("height", at.present(raw, "height"), maximum=MAX_INPUT_SIZE),
-                       at.integer("width", at.present(raw, "width"), maximum=MAX_INPUT_SIZE))
-    return DeviceProfile(name, description, model, tuple(points), loo, fit_errors, tuple(holdout), created_by,
-                         dict(datasheet), backend=backend, precision=precision, kernel_model=kernel_model,
-                         kernel_size=kernel_size)
+    model = None  # the roofline, unless the file holds a model that predicts instead
+    for kind in PREDICTORS:
+        if data.get(kind.file_key) is not None:
+            model = kind.from_dict(data[kind.file_key], fields.at(kind.file_key))
+    return DeviceProfile(name, description, roofline, tuple(points), loo, fit_errors, tuple(holdout), created_by,
+                         dict(datasheet), backend=backend, precision=precision, model=model)
 
 
 def load_profile(path: str | Path) -> DeviceProfile:

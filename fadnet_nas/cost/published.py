@@ -81,8 +81,8 @@ def published_profile(device: str, created_by: str = "") -> DeviceProfile:
                         balance_source=source, created_by=created_by,
                         datasheet=datasheet)
     peak_macs = info["peak_fp32_tflops"] * 1e12 / 2
-    datasheet["fitted_fraction_of_peak_macs"] = round(profile.model.macs_per_s / peak_macs, 4)
-    datasheet["fitted_fraction_of_peak_bandwidth"] = round(profile.model.bytes_per_s / (info["bandwidth_gb_s"] * 1e9), 4)
+    datasheet["fitted_fraction_of_peak_macs"] = round(profile.roofline.macs_per_s / peak_macs, 4)
+    datasheet["fitted_fraction_of_peak_bandwidth"] = round(profile.roofline.bytes_per_s / (info["bandwidth_gb_s"] * 1e9), 4)
     return profile
 
 

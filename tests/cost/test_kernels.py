@@ -8,7 +8,7 @@ import torch
 import fadnet_nas
 from fadnet_nas.cli import run
 from fadnet_nas.cost import load_profile
-from fadnet_nas.cost.kernels import Kernel, KernelPredictor, spec_kernels_of, timed_kernels
+from fadnet_nas.cost.kernels import Kernel, KernelLatencyModel, KernelPredictor, spec_kernels_of, timed_kernels
 from fadnet_nas.deploy import prepare
 from fadnet_nas.profile import main as profile_main
 from fadnet_nas.search.__main__ import main as search_main
@@ -50,7 +50,7 @@ def test_a_kernel_profile_predicts_its_calibration_specs_within_its_recorded_err
             "--no-progress"]
     assert run(profile_main, args) == 0
     profile = load_profile(out)
-    assert profile.kernel_model is not None and profile.kernel_size == (64, 128)
+    assert isinstance(profile.model, KernelLatencyModel) and profile.model.size == (64, 128)
     for point, recorded in zip(profile.points, profile.fit_errors):  # what it recorded, it predicts after loading
         predicted = profile.predict_ms(point.spec, 64, 128)
         assert predicted / point.latency_ms - 1.0 == pytest.approx(recorded, abs=1e-6)

@@ -28,8 +28,8 @@ def kernel_profile_text(tmp_path_factory):
         kernels = [dataclasses.replace(k, seconds=1e-6 * (1.0 + sum(k.features) / 64)) for k in meta.kernels]
         recordings.append(Recording(kernels, meta.free_ops))
         whole_ms.append(sum(k.seconds for k in kernels) * 1e3 * 1.1)
-    profile = dataclasses.replace(device_profile("agx"), name="made-up", kernel_model=KernelLatencyModel.calibrate(
-        recordings, whole_ms), kernel_size=(64, 128))
+    profile = dataclasses.replace(device_profile("agx"), name="made-up", model=KernelLatencyModel.calibrate(
+        recordings, whole_ms, (64, 128)))
     return profile.dumps()
 
 
@@ -108,3 +108,16 @@ def test_coefficients_that_sum_to_no_latency_are_refused_when_predicting(kernel_
     with pytest.raises(ProfileError) as error:
         load_profile(path).predict_ms(BASE, 64, 128)
     assert str(error.value).startswith(f"{path}: kernel_model: predicts 0.0 ms for fadnet-s") and "not a latency" in str(error.value)
+
+
+def test_both_latency_models_predict_through_one_protocol(kernel_profile):
+    """A profile predicts with its ``model`` (the LatencyModel protocol) whichever model that is, and writes each
+    under its ``file_key``: no branch on the kind of model in the profile."""
+    roofline_only, with_kernels = device_profile("agx"), load_profile(kernel_profile)
+    assert roofline_only.model is roofline_only.roofline and roofline_only.model.file_key == "model"
+    assert isinstance(with_kernels.model, KernelLatencyModel) and with_kernels.model.file_key == "kernel_model"
+    for profile in (roofline_only, with_kernels):
+        direct = profile.model.predict_spec_ms(BASE, 64, 128, profile.precision)
+        assert profile.predict_ms(BASE, 64, 128) == direct > 0
+        assert set(profile.to_dict()) >= {"model", profile.model.file_key}
+    assert with_kernels.predict_ms(BASE, 64, 128) == with_kernels.model.predict_ms(spec_kernels_of(BASE, 64, 128))

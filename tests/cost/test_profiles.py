@@ -11,8 +11,8 @@ import fadnet_nas
 from fadnet_nas.cost.layers import spec_costs
 from fadnet_nas.cost.macs import fvcore_macs
 from fadnet_nas.cost.profiles import (
-    LatencyModel,
     LatencyPoint,
+    RooflineModel,
     calibrate,
     device_profile,
     fit,
@@ -50,7 +50,7 @@ def test_encoder_and_decoder_ratios_shift_latency_differently():
     assert c_e.macs_by_half()["encoder"] > c_base.macs_by_half()["encoder"]
     profile = device_profile("agx")
     t_base, t_d, t_e = (profile.predict_ms(s, 576, 960) for s in (base, more_d, more_e))
-    parts_base, parts_d = (profile.model.breakdown_ms(c) for c in (c_base, c_d))
+    parts_base, parts_d = (profile.roofline.breakdown_ms(c) for c in (c_base, c_d))
     assert parts_d["encoder"] == pytest.approx(parts_base["encoder"])
     assert t_d > t_base and t_e > t_base
     assert abs((t_d - t_base) - (t_e - t_base)) > 0.05 * (t_e - t_base)
@@ -74,11 +74,11 @@ def test_builtin_profiles_predict_the_published_runtimes(device):
 def test_refitting_the_published_points_reproduces_the_shipped_profile(device):
     shipped, refit = device_profile(device), published_profile(device)
     for key in ("macs_per_s", "bytes_per_s", "overhead_ms_per_layer"):
-        assert getattr(refit.model, key) == pytest.approx(getattr(shipped.model, key), rel=1e-9)
+        assert getattr(refit.roofline, key) == pytest.approx(getattr(shipped.roofline, key), rel=1e-9)
     assert refit.loo_errors == pytest.approx(shipped.loo_errors, abs=1e-6)
 
 
-def _synthetic_points(model: LatencyModel) -> list[LatencyPoint]:
+def _synthetic_points(model: RooflineModel) -> list[LatencyPoint]:
     base = fadnet_nas.variant("fadnet-t")
     points = []
     for e, d in [(1, 1), (2, 6), (6, 2), (4, 4), (8, 8), (12, 3)]:
@@ -88,7 +88,7 @@ def _synthetic_points(model: LatencyModel) -> list[LatencyPoint]:
 
 
 def test_fit_recovers_known_parameters():
-    truth = LatencyModel(macs_per_s=2e11, bytes_per_s=2.5e10, overhead_ms_per_layer=0.01)
+    truth = RooflineModel(macs_per_s=2e11, bytes_per_s=2.5e10, overhead_ms_per_layer=0.01)
     points = _synthetic_points(truth)
     fixed = fit(points, balance=truth.balance_macs_per_byte)
     assert fixed.macs_per_s == pytest.approx(truth.macs_per_s, rel=1e-6)
@@ -100,7 +100,7 @@ def test_fit_recovers_known_parameters():
 
 
 def test_profile_yaml_round_trip(tmp_path):
-    truth = LatencyModel(macs_per_s=2e11, bytes_per_s=2.5e10, overhead_ms_per_layer=0.01)
+    truth = RooflineModel(macs_per_s=2e11, bytes_per_s=2.5e10, overhead_ms_per_layer=0.01)
     profile = calibrate("synthetic", "made up", _synthetic_points(truth)[:4], balance=8.0, created_by="test")
     path = tmp_path / "p.yaml"
     profile.dump(path)
