@@ -52,8 +52,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             weights, source = accuracy.weights, f"supernet {accuracy.trained.content_hash}"
         except CheckpointError as exc:
             report.say(f"warning: the study's supernet is not readable ({exc}); exporting specs without weights")
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
-                                                     weights=weights, weights_source=source)))
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, weights=weights,
+                                                     weights_source=source)))
     return EXIT_OK
 
 

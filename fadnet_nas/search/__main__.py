@@ -199,8 +199,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     run_search(study, objective, trials, args.timeout, progress=not args.no_progress, max_failures=args.max_failures)
     weights = accuracy.weights if kind == "supernet" else None
     source = f"supernet {accuracy.supernet_hash}" if kind == "supernet" else None
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
-                                                     weights=weights, weights_source=source)))
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, weights=weights,
+                                                     weights_source=source)))
     return EXIT_OK
 
 

@@ -17,11 +17,10 @@ Each spec file starts with YAML comments naming the study, trial, EPE, latency a
 Feasible means every stored constraint <= 0 (``latency_ms <= budget``); specs that appear in
 several trials (cache hits) count once.
 
-The study records the export too, so the dashboard shows the names: the study attribute
-``exported_variants`` maps each name to its trial number, and with ``storage`` each exported
-trial gets the user attributes ``variant`` (its name; several names joined by ", " when tiers
-pick one trial twice) and ``variant_file`` (the absolute path of its spec). A re-export removes
-both attributes from trials it no longer exports, so only the latest export's names remain.
+The study records the export too, so the dashboard shows the names, in study user attributes (what
+Optuna lets a caller write once the trials have finished; a finished trial is never changed):
+``exported_variants`` maps each name to its trial number and ``exported_variant_files`` each name to
+the absolute path of its spec. A re-export replaces both, so only the latest export's names remain.
 """
 
 from __future__ import annotations
@@ -33,14 +32,12 @@ from pathlib import Path
 
 import optuna
 import torch
-from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from ..errors import NoFeasibleCandidate
 from ..files import atomic_save, atomic_write_text
 from ..files.names import inside
 from ..spec import Spec, dumps_spec, spec_from_dict
-from .optuna_compat import set_finished_trial_user_attr
 from .plot import plot_front
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
@@ -220,39 +217,22 @@ def variants_manifest(study: optuna.Study, result: ExportResult, folder: Path) -
             "variants": [{**entry(v), **ratios(v)} for v in result.variants]}
 
 
-def name_trials(study: optuna.Study, variants: Sequence[ExportedSpec], storage: BaseStorage | None) -> None:
-    """Record which trial became which variant, replacing what an earlier export recorded.
-
-    The study attribute ``exported_variants`` ({name: trial number}) is always written; the trial
-    attributes ``variant`` and ``variant_file`` need ``storage`` (the one ``study`` was opened with).
-    """
+def name_trials(study: optuna.Study, variants: Sequence[ExportedSpec]) -> None:
+    """Record which trial became which variant, replacing what an earlier export recorded: the study attributes
+    ``exported_variants`` ({name: trial number}) and ``exported_variant_files`` ({name: absolute spec path})."""
     study.set_user_attr("exported_variants", {v.name: v.trial.number for v in variants})
-    if storage is None:
-        return
-    named: dict[int, list[ExportedSpec]] = {}
-    for v in variants:
-        named.setdefault(v.trial.number, []).append(v)
-    stale = [t.number for t in study.get_trials(deepcopy=False)
-             if t.number not in named and ("variant" in t.user_attrs or "variant_file" in t.user_attrs)]
-    for number in stale:
-        for key in ("variant", "variant_file"):
-            set_finished_trial_user_attr(storage, study, number, key, None)
-    for number, entries in named.items():
-        set_finished_trial_user_attr(storage, study, number, "variant", ", ".join(e.name for e in entries))
-        set_finished_trial_user_attr(storage, study, number, "variant_file", ", ".join(str(e.path.resolve()) for e in entries))
+    study.set_user_attr("exported_variant_files", {v.name: str(v.path.resolve()) for v in variants})
 
 
 def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,
-                 plot: bool = True, *, storage: BaseStorage | None = None, weights: WeightsFn | None = None,
-                 weights_source: str | None = None) -> ExportResult:
+                 plot: bool = True, *, weights: WeightsFn | None = None, weights_source: str | None = None) -> ExportResult:
     """Write best.yaml, the named front, variants.json and the plot under ``out``; raises if nothing is feasible.
 
-    ``storage``: the storage ``study`` was opened with; given, each exported trial is named in it
-    (user attributes ``variant``, ``variant_file``), which optuna-dashboard shows. ``weights``:
+    The study records the names (:func:`name_trials`), which optuna-dashboard shows. ``weights``:
     called with each exported spec, returns its state dict, written as ``<name>.pth`` with
     ``weights_source`` (a short string saying where the weights came from) in the payload.
 
-    >>> export_study(study, "exports", "agx-66ms", storage=storage)  # doctest: +SKIP
+    >>> export_study(study, "exports", "agx-66ms")  # doctest: +SKIP
     """
     out = Path(out)
     front = pareto_front(study)
@@ -270,7 +250,7 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
     result.manifest = inside(out, MANIFEST_NAME)
     manifest = variants_manifest(study, result, result.manifest.parent)
     atomic_write_text(result.manifest, json.dumps(manifest, indent=2) + "\n")
-    name_trials(study, result.variants, storage)
+    name_trials(study, result.variants)
     return result
 
 

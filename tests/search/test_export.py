@@ -100,52 +100,46 @@ def test_export_plots_the_exported_names(tmp_path, monkeypatch):
 
 # ---- the names in the study --------------------------------------------------------------------------
 
-def test_exported_trials_carry_their_names_and_a_reexport_replaces_them(tmp_path):
+def test_the_study_records_the_exported_names_and_a_reexport_replaces_them(tmp_path):
     url = f"sqlite:///{tmp_path / 's.db'}"
-    storage = optuna.storages.RDBStorage(url)
-    _study(storage)
+    _study(optuna.storages.RDBStorage(url))
     study = optuna.load_study(study_name="s", storage=url)  # as the commands open it: Optuna caches the trials
-    export_study(study, tmp_path / "out", "agx-46ms", plot=False, storage=storage)
-    expected = {0: "agx-46ms-t", 1: "agx-46ms-m", 3: "agx-46ms-++"}
+    before = [dict(t.user_attrs) for t in study.trials]
+    export_study(study, tmp_path / "out", "agx-46ms", plot=False)
     for reader in (study, optuna.load_study(study_name="s", storage=url)):
-        assert {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs} == expected
-        assert reader.trials[0].user_attrs["variant_file"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
         assert reader.user_attrs["exported_variants"] == {"agx-46ms-t": 0, "agx-46ms-m": 1, "agx-46ms-++": 3}
+        assert reader.user_attrs["exported_variant_files"]["agx-46ms-t"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
+        assert [t.user_attrs for t in reader.trials] == before  # finished trials are never changed
 
     # tier 40 picks trial 0, tier 46 trial 3: trial 1 is no longer exported
-    export_study(study, tmp_path / "out", "x", tiers=[40, 46], plot=False, storage=storage)
-    expected = {0: "x-40ms", 3: "x-46ms"}
+    export_study(study, tmp_path / "out", "x", tiers=[40, 46], plot=False)
     for reader in (study, optuna.load_study(study_name="s", storage=url)):
-        named = {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs}
-        assert named == expected
-        assert "variant_file" not in reader.trials[1].user_attrs  # removed, not left stale
         assert reader.user_attrs["exported_variants"] == {"x-40ms": 0, "x-46ms": 3}
+        assert set(reader.user_attrs["exported_variant_files"]) == {"x-40ms", "x-46ms"}
 
 
-def test_a_trial_exported_twice_carries_both_names(tmp_path):
-    storage = optuna.storages.InMemoryStorage()
-    study = _study(storage)
-    result = export_study(study, tmp_path, "x", tiers=[45, 46], plot=False, storage=storage)
-    assert [(v.name, v.trial.number) for v in result.variants] == [("x-45ms", 3), ("x-46ms", 3)]
-    assert study.trials[3].user_attrs["variant"] == "x-45ms, x-46ms"
-
-
-def test_without_storage_only_the_study_attribute_is_written(tmp_path):
+def test_a_trial_exported_twice_is_named_twice(tmp_path):
     study = _study()
+    result = export_study(study, tmp_path, "x", tiers=[45, 46], plot=False)
+    assert [(v.name, v.trial.number) for v in result.variants] == [("x-45ms", 3), ("x-46ms", 3)]
+    assert study.user_attrs["exported_variants"] == {"x-45ms": 3, "x-46ms": 3}
+
+
+def test_the_names_are_written_on_any_storage_optuna_has(tmp_path):
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(tmp_path / "j.log")))
+    study = _study(storage)
     export_study(study, tmp_path, "x", plot=False)
     assert study.user_attrs["exported_variants"] == {"x-t": 0, "x-m": 1, "x-++": 3}
     assert not any("variant" in t.user_attrs for t in study.trials)
 
 
 def test_name_trials_with_no_variants_clears_every_name():
-    storage = optuna.storages.InMemoryStorage()
-    study = _study(storage)
-    trial = study.trials[0]
-    name_trials(study, [ExportedSpec("x-t", Path("x-t.yaml"), trial)], storage)
-    assert study.trials[0].user_attrs["variant"] == "x-t"
-    name_trials(study, [], storage)
-    assert not any("variant" in t.user_attrs or "variant_file" in t.user_attrs for t in study.trials)
-    assert study.user_attrs["exported_variants"] == {}
+    study = _study()
+    name_trials(study, [ExportedSpec("x-t", Path("x-t.yaml"), study.trials[0])])
+    assert study.user_attrs["exported_variants"] == {"x-t": 0}
+    name_trials(study, [])
+    assert study.user_attrs["exported_variants"] == {} and study.user_attrs["exported_variant_files"] == {}
+
 
 
 # ---- weights beside the specs ---------------------------------------------------------------------

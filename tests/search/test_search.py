@@ -258,11 +258,9 @@ def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
     # which accuracy estimate scored each trial (the default: the supernet)
     sources = [{a["key"]: a["value"] for a in t["user_attrs"]}.get("accuracy_source") for t in trials if t["state"] == "Complete"]
     assert sources and set(sources) == {"supernet"}
-    # the exported trials carry their names (a re-export in another test may have renamed them)
-    shown = {t["number"]: a["value"] for t in trials for a in t["user_attrs"] if a["key"] == "variant"}
-    exported = _study(tmp_path).user_attrs["exported_variants"]
-    assert shown and {name for value in shown.values() for name in value.split(", ")} == set(exported)
-    assert all(number in shown for number in exported.values())
+    # the study shows the exported names (a re-export in another test may have renamed them)
+    shown = {a["key"]: json.loads(a["value"]) for a in detail["user_attrs"]}
+    assert shown["exported_variants"] and shown["exported_variants"] == _study(tmp_path).user_attrs["exported_variants"]
 
 
 # ---- several workers on one PostgreSQL study --------------------------------------------------
