@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import re
 import sys
 from pathlib import Path
 
@@ -203,3 +204,52 @@ def test_a_supernet_setting_has_one_definition_and_one_name_in_search_and_supern
     assert {o for o in search if o.startswith("--supernet-")} == {f"--supernet-{n}" for n in cli.SUPERNET_SETTINGS}
     dests = {a.dest for a in _parser("supernet")._actions}
     assert {n.replace("-", "_") for n in cli.SUPERNET_SETTINGS} <= dests
+
+
+# -- the command shell knows the flags, the library its own words -------------------------------------
+
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+#: ``--flag`` strings the library may hold: not options of ours (module -> strings, and why)
+FOREIGN_FLAGS = {
+    "fadnet_nas.deploy.kernels": {"--version"},  # asks the C++ compiler its version
+    # the trainer is being split (issue 30's Trainer point, another branch); its stop message moves with it
+    "fadnet_nas.training.trainer": {"--resume"},
+}
+
+
+def _strings(tree: ast.AST) -> list[tuple[int, str]]:
+    """Every string literal of a module but its docstrings (f-strings by their literal parts)."""
+    docstrings = {id(node.body[0].value) for node in ast.walk(tree)
+                  if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body
+                  and isinstance(node.body[0], ast.Expr) and isinstance(node.body[0].value, ast.Constant)}
+    return [(node.lineno, node.value) for node in ast.walk(tree)
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings]
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if not _is_command(m) and not m.startswith("fadnet_nas.cli")))
+def test_no_command_line_flag_in_the_library(name):
+    tree = ast.parse(MODULES[name].read_text(encoding="utf-8"))
+    found = [f"{MODULES[name].name}:{line}: {flag}" for line, text in _strings(tree) for flag in FLAG.findall(text)
+             if flag not in FOREIGN_FLAGS.get(name, ())]
+    assert not found, f"{name} names command-line options (name the field; cli/flags.py maps it): {found}"
+
+
+# -- another library's insides ---------------------------------------------------------------------------
+
+PRIVATE = re.compile(r"^(sqlalchemy(\.|$)|optuna(\.[a-z]\w*)*\._)")
+
+
+def _imported(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names += [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+    return names
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_import_of_sqlalchemy_or_of_optunas_private_modules(name):
+    bad = sorted({m for m in _imported(MODULES[name]) if PRIVATE.match(m)})
+    assert not bad, f"{name} imports {bad}: write Optuna's storage through its public API"
