@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import torch
+from _fidelity import kendall_tau
 from tqdm import tqdm
 
 import fadnet_nas
 from fadnet_nas.cost.calibration import parse_ratio_pairs
 from fadnet_nas.cost.profiles import device_profile
 from fadnet_nas.files import atomic_write_text
-from fadnet_nas.search.fidelity import kendall_tau
 from fadnet_nas.search.proxy import ProxyConfig, constant_epe, proxy_epe
 
 #: Twelve ratio pairs spread over what fits the default 66 ms AGX budget (39 to 64 ms predicted).

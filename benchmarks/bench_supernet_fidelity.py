@@ -14,7 +14,7 @@ For each spec it measures, on the embedded synthetic data:
 
 With ``--val-samples N`` the references and the supernet are validated on N pairs instead of the supernet's 16
 (the same trainings), and each pair's EPE is kept. ``--table`` also fits a noise model to the seeds' references
-(:func:`fadnet_nas.search.fidelity.reference_noise`): what a noiseless estimate could reach against their mean.
+(:func:`_fidelity.reference_noise`): what a noiseless estimate could reach against their mean.
 
 It reports Kendall's tau of each estimate against the references, the CPU-seconds of each approach,
 how often a wider subnet (E' >= E, D' >= D) scores worse than a narrower one, and whether the
@@ -38,6 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from _fidelity import disattenuated_correlation, kendall_tau, reference_noise
 from torch.utils.data import Dataset, Subset
 from tqdm import tqdm
 
@@ -47,7 +48,6 @@ from fadnet_nas.cost.calibration import parse_ratio_pairs
 from fadnet_nas.evaluation import constant_guess, evaluate
 from fadnet_nas.files import atomic_write_text
 from fadnet_nas.search.accuracy import supernet_pairs
-from fadnet_nas.search.fidelity import disattenuated_correlation, kendall_tau, reference_noise
 from fadnet_nas.search.proxy import ProxyConfig, proxy_datasets, proxy_epe, proxy_model
 from fadnet_nas.spec import Spec, load_space
 from fadnet_nas.spec.space import resolve_space_path
@@ -225,7 +225,7 @@ def comparison(results: dict, estimates: dict[str, dict[str, float]], pairs: lis
 
 
 def noise_lines(results: dict, estimates: dict[str, dict[str, float]], pairs: list[tuple[int, int]]) -> list[str]:
-    """What the references' seed-to-seed noise allows (:func:`~fadnet_nas.search.fidelity.reference_noise`), and each
+    """What the references' seed-to-seed noise allows (:func:`_fidelity.reference_noise`), and each
     estimate's correlation with the references' mean before and after correcting for that noise."""
     seeds = _seed_runs(results)
     keys = [f"{e}:{d}" for e, d in pairs if all(f"{e}:{d}" in runs for runs in seeds.values())]

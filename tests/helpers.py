@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -18,6 +20,15 @@ def reference_file(name: str) -> Path:
     if not path.is_file():
         pytest.skip(f"reference data {path} is absent (it lives in ../shared/reference beside the project)")
     return path
+
+
+def benchmark_module(name: str) -> ModuleType:
+    """A module of ``benchmarks/`` (not a package: the scripts import their siblings by name), loaded by path."""
+    spec = importlib.util.spec_from_file_location(f"benchmarks.{name}", ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # (dataclasses look their module up there)
+    spec.loader.exec_module(module)
+    return module
 
 
 def run_cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:

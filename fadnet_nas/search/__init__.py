@@ -8,7 +8,6 @@ The parts, by role:
 - :mod:`.study`         — storage (heartbeats, retries), sampler, the optimisation loop;
 - :mod:`.export`        — ``best.yaml``, the named Pareto variants, their weights, ``variants.json``;
 - :mod:`.plot`          — the Pareto plot: budget, constant guess and the variants' names drawn in;
-- :mod:`.fidelity`      — how well the proxy ranks candidates (Kendall's tau);
 - :mod:`.optuna_compat` — what the search needs beyond Optuna's trial API, behind public calls;
 - ``__main__``          — the command, ``python -m fadnet_nas.search``.
 

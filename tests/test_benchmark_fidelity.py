@@ -1,4 +1,4 @@
-"""Kendall's tau, the figure the proxy-fidelity benchmark reports."""
+"""Kendall's tau and the references' noise model, the figures the fidelity benchmarks report (benchmarks/_fidelity.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from fadnet_nas.search.fidelity import disattenuated_correlation, kendall_tau, reference_noise
+from .helpers import benchmark_module
+
+_fidelity = benchmark_module("_fidelity")
+disattenuated_correlation, kendall_tau, reference_noise = (
+    _fidelity.disattenuated_correlation, _fidelity.kendall_tau, _fidelity.reference_noise)
 
 
 def test_kendall_tau_counts_swapped_pairs_and_ties():

@@ -1,9 +1,10 @@
-"""How faithfully the accuracy proxy ranks candidates: Kendall's tau between two EPE lists.
+"""What the fidelity benchmarks share: Kendall's tau between two EPE lists, and the noise model of the references.
 
-The search only needs the proxy to *order* specs the way a longer training would, so the
-figure of merit is a rank correlation, not an error: ``benchmarks/bench_proxy_fidelity.py``
-trains the same specs with the proxy and with a run several times longer and reports
-:func:`kendall_tau` between the two EPE lists.
+The search only needs an accuracy estimate to *order* specs the way a longer training would, so the
+figure of merit is a rank correlation, not an error: ``bench_proxy_fidelity.py`` and
+``bench_supernet_fidelity.py`` train the same specs with the estimate and with a run several times longer
+and report :func:`kendall_tau` between the two EPE lists. Research code, kept out of the package (which
+never imports it); ``tests/test_benchmark_fidelity.py`` checks it.
 """
 
 from __future__ import annotations
