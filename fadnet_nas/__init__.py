@@ -32,13 +32,12 @@ from .spec import (
                    search_space,
                    spec_from_dict,
                    variant,
-                   variant_names,
 )
 
 __all__ = [
     "CheckpointError", "CorrelationSpec", "DataError", "FADNet", "FadnetError", "InputPadder",
     "Spec", "SpecError", "build_model", "dump_spec", "dumps_spec", "list_spaces", "list_variants",
     "load_checkpoint", "load_spec", "run_padded", "save_checkpoint", "search_space", "spec_from_dict",
-    "variant", "variant_names",
+    "variant",
 ]
 __version__ = "0.1.0"

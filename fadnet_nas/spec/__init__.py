@@ -8,7 +8,7 @@
 """
 
 from .published import PUBLISHED, PublishedVariant
-from .registry import list_variants, resolve_spec, variant, variant_names
+from .registry import list_variants, resolve_spec, variant
 from .size import SIZE_MULTIPLE, check_size, padded_size
 from .space import IntDomain, SearchSpace, list_spaces, load_space, search_space
 from .spec import CorrelationSpec, Spec, dump_spec, dumps_spec, load_spec, spec_from_dict
@@ -16,5 +16,5 @@ from .spec import CorrelationSpec, Spec, dump_spec, dumps_spec, load_spec, spec_
 __all__ = [
     "PUBLISHED", "SIZE_MULTIPLE", "CorrelationSpec", "IntDomain", "PublishedVariant", "SearchSpace", "Spec",
     "check_size", "dump_spec", "dumps_spec", "list_spaces", "list_variants", "load_space", "load_spec",
-    "padded_size", "resolve_spec", "search_space", "spec_from_dict", "variant", "variant_names",
+    "padded_size", "resolve_spec", "search_space", "spec_from_dict", "variant",
 ]

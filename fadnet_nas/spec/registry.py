@@ -27,10 +27,6 @@ def list_variants() -> list[str]:
     return VARIANTS.names()
 
 
-#: The same function under the name the public API has always had.
-variant_names = list_variants
-
-
 def variant(name: str) -> Spec:
     """The bundled spec called ``name``.
 

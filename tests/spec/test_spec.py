@@ -18,7 +18,7 @@ from ..helpers import ROOT, reference_file, run_cli
 def test_bundled_variants_are_named():
     # ratios and parameter counts of each published variant: tests/spec/test_published.py
     assert set(PUBLISHED) <= set(fadnet_nas.list_variants())
-    assert fadnet_nas.variant_names() == fadnet_nas.list_variants()
+    assert not hasattr(fadnet_nas, "variant_names")  # one public name per function: list_variants
     assert "ratio-pairs" not in fadnet_nas.list_variants() and fadnet_nas.list_spaces() == ["ratio-pairs"]
 
 
