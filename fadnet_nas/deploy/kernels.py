@@ -20,6 +20,11 @@ the compiler and the CPU, and loaded only after its SHA-256 matches the record o
 where the build fails, every operator computes the same with torch's own (one warning says so);
 :func:`kernel_available` tells which. To ``torch.compile`` the operators (``torch.ops.fadnet_nas.*``) are
 opaque calls.
+
+Each C signature is declared once, in ``thin_conv.cpp``: :func:`signatures` reads the ctypes argument types from
+its prototypes. The library is plain C++ (no torch headers) rather than a ``torch.utils.cpp_extension`` build
+with ``TORCH_LIBRARY`` schemas because the torch headers make a build of it about ten times slower, and the
+build happens on a user's first run of the compiled backend.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import ctypes
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import threading
@@ -58,6 +64,27 @@ DECONV_MAX_OUT_CHANNELS = 16
 class _Piece(ctypes.Structure):
     _fields_ = [("data", ctypes.c_void_p), ("sb", ctypes.c_int64), ("sc", ctypes.c_int64), ("sy", ctypes.c_int64),
                 ("sx", ctypes.c_int64), ("channels", ctypes.c_int32)]
+
+
+#: C parameter types of thin_conv.cpp's ``extern "C"`` functions -> ctypes (every pointer but a Piece table is a
+#: tensor's data or strides, passed as its address)
+_C_TYPES = {"int": ctypes.c_int, "float": ctypes.c_float, "const Piece*": ctypes.POINTER(_Piece), "void": None}
+_PROTOTYPE = re.compile(r"^(int|void) (fadnet_\w+)\(([^)]*)\)\s*\{", re.MULTILINE)
+
+
+def signatures(source: str) -> dict[str, tuple[type | None, list[type]]]:
+    """``{function: (return type, argument types)}`` of every ``fadnet_*`` function ``source`` defines, read from its
+    prototypes: the one declaration of each signature is the C++ one, and ctypes gets it from there."""
+    table = {}
+    for result, name, params in _PROTOTYPE.findall(source):
+        types = []
+        for param in filter(None, (" ".join(p.split()) for p in params.split(","))):
+            kind = param.rsplit(" ", 1)[0].replace(" *", "*")
+            types.append(_C_TYPES[kind] if kind in _C_TYPES else ctypes.c_void_p if kind.endswith("*") else None)
+            if types[-1] is None:
+                raise RuntimeError(f"{SOURCE.name}: {name}: no ctypes type for {param!r}")
+        table[name] = (_C_TYPES[result], types)
+    return table
 
 
 _LOCK = threading.Lock()
@@ -134,18 +161,9 @@ def library() -> ctypes.CDLL | None:
             _TRIED = True
             try:
                 lib = ctypes.CDLL(str(build()))
-                lib.fadnet_thin_conv.restype = ctypes.c_int
-                lib.fadnet_thin_conv.argtypes = [ctypes.POINTER(_Piece), ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
-                                                 ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int,
-                                                 ctypes.c_float, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
-                lib.fadnet_thin_deconv.restype = ctypes.c_int
-                lib.fadnet_thin_deconv.argtypes = [ctypes.POINTER(_Piece), ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
-                                                   ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_float, ctypes.c_void_p,
-                                                   ctypes.c_int]
-                lib.fadnet_warp_error.restype = None
-                lib.fadnet_warp_error.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                                                  ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
-                                                  ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+                for name, (result, arguments) in signatures(SOURCE.read_text()).items():
+                    function = getattr(lib, name)
+                    function.restype, function.argtypes = result, arguments
                 _LIBRARY = lib
             except (RuntimeError, OSError, AttributeError) as error:  # AttributeError: a symbol is missing
                 warnings.warn(f"thin convolution kernel unavailable, using torch's convolution instead: {error}", stacklevel=2)

@@ -1,4 +1,6 @@
-// Stride-1 convolutions with few output channels, vectorised over the image width.
+// FADNet's narrow layers, vectorised over the image width: convolutions (stride 1 or 2) with few output
+// channels (fadnet_thin_conv), the decoders' 4x4 stride-2 transposed convolution (fadnet_thin_deconv) and
+// RB-NetS's warped right view with its photometric error (fadnet_warp_error).
 //
 // oneDNN vectorises a convolution over its output channels (16 fp32 lanes with AVX-512), so a
 // layer with 1 or 8 outputs at full resolution leaves most of every vector empty. Here each

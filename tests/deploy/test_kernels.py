@@ -172,3 +172,20 @@ def test_a_large_deconvolution_output_is_reused_only_when_asked():
         assert reused(small).data_ptr() != reused(small).data_ptr()  # below the threshold: fresh as usual
         plain = kernels.ThinDeconv(deconv)
         assert plain(large).data_ptr() != first.data_ptr()
+
+
+def test_each_kernel_signature_is_declared_once_in_the_cpp_source():
+    """ctypes reads the argument types from thin_conv.cpp's prototypes: nothing mirrors them by hand."""
+    import ctypes
+
+    from fadnet_nas.deploy.kernels import SOURCE, _Piece, signatures
+
+    table = signatures(SOURCE.read_text())
+    assert sorted(table) == ["fadnet_thin_conv", "fadnet_thin_deconv", "fadnet_warp_error"]
+    result, arguments = table["fadnet_thin_conv"]
+    assert result is ctypes.c_int and len(arguments) == 15 and arguments[0] is ctypes.POINTER(_Piece)
+    assert arguments[7] is ctypes.c_void_p and arguments[11] is ctypes.c_float  # const float* weight, float slope
+    assert len(table["fadnet_thin_deconv"][1]) == 11
+    assert table["fadnet_warp_error"][0] is None and len(table["fadnet_warp_error"][1]) == 13
+    with pytest.raises(RuntimeError, match="no ctypes type for 'double x'"):
+        signatures("int fadnet_x(double x) {")
