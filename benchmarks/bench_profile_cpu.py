@@ -1,7 +1,7 @@
 """How well a measured device profile predicts specs it was not calibrated on, on this CPU.
 
 Builds a profile with ``profile_device`` (the code path of ``python -m fadnet_nas.profile``; by default
-the kernel-level model of :mod:`fadnet_nas.cost.kernels` on its default calibration set) at each
+the kernel-level model of :mod:`fadnet_nas.cost.kernel_model` on its default calibration set) at each
 ``--sizes`` resolution, then measures ``--holdout`` other random (E, D) pairs in 1..``--max-ratio``
 (median of ``--rounds`` interleaved rounds) and compares each with the profile's prediction.
 Reports, per resolution: the profile's build time, the mean absolute and the worst held-out error,

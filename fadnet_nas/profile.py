@@ -2,7 +2,7 @@
 
 Run it on the target device itself. It times a calibration set of specs (ratio pairs E:D of
 one base spec) with ``--backend``/``--precision``: on the eager backends every kernel of their
-forwards too, for the kernel-level model of :mod:`fadnet_nas.cost.kernels` (``--model auto``);
+forwards too, for the kernel-level model of :mod:`fadnet_nas.cost.kernel_model` (``--model auto``);
 it also fits the per-layer roofline of :mod:`fadnet_nas.cost.profiles` (the only model of the
 compiled and ONNX Runtime backends, or with ``--model roofline``). It then times held-out specs
 it did not fit on and reports how well the profile predicts them (MAPE). The profile (models,

@@ -4,6 +4,7 @@
 - :mod:`.layers`      — every operator of a forward with its MACs and bytes (what profiles price);
 - :mod:`.timing`      — measuring latency on a local device (the protocol), and its GEMM peak;
 - :mod:`.profiles`    — device profiles: the per-layer latency model, fitting, files, built-ins;
+- :mod:`.kernel_model` — the kernel-level latency model (timed operators, one fit per kernel type);
 - :mod:`.calibration` — building a profile by timing specs on the device itself;
 - :mod:`.published`   — the built-in profiles, fitted on the paper's runtimes;
 - :mod:`.estimator`   — ``--device`` resolved in one place, and the latency estimators

@@ -22,7 +22,7 @@ from ..deploy.runtime import DEFAULT_RUNTIME, Runtime, prepare
 from ..errors import UsageError
 from ..model import build_model
 from ..spec import Spec
-from .kernels import KernelLatencyModel, timed_kernels
+from .kernel_model import KernelLatencyModel, timed_kernels
 from .profiles import DeviceProfile, LatencyPoint, calibrate, mape
 from .timing import measure_latency
 
@@ -117,7 +117,7 @@ def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]]
 
     ``kernel_level`` (eager backends only: the compiled and ONNX Runtime graphs hide their kernels from
     PyTorch's dispatcher) also times every kernel of the calibration forwards and predicts with the
-    kernel-level model of :mod:`.kernels`; the roofline is fitted on the same points either way.
+    kernel-level model of :mod:`.kernel_model`; the roofline is fitted on the same points either way.
     """
     if kernel_level and runtime.backend != "eager":
         raise UsageError(f"latency model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher "

@@ -53,7 +53,7 @@ from ..files import Fields, atomic_write_text, read_yaml
 from ..files.resources import BundledFiles
 from ..spec import Spec, spec_from_dict
 from ..spec.spec import MAX_INPUT_SIZE
-from .kernels import KernelLatencyModel
+from .kernel_model import KernelLatencyModel
 from .layers import SpecCosts, spec_costs
 
 FORMAT = "fadnet_nas.device_profile/1"
@@ -93,7 +93,7 @@ class LatencyPoint:
 
 class LatencyModel(Protocol):
     """What a device profile predicts with: the per-layer roofline (:class:`RooflineModel`) or the kernel-level
-    model (:class:`~fadnet_nas.cost.kernels.KernelLatencyModel`).
+    model (:class:`~fadnet_nas.cost.kernel_model.KernelLatencyModel`).
 
     The contract: :meth:`predict_spec_ms` returns the eval-mode latency in milliseconds of one forward of ``spec``
     at ``height x width`` (multiples of 64) run in ``precision``, computed from the spec alone (shapes, never a

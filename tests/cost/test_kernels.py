@@ -8,7 +8,7 @@ import torch
 import fadnet_nas
 from fadnet_nas.cli import run
 from fadnet_nas.cost import load_profile
-from fadnet_nas.cost.kernels import Kernel, KernelLatencyModel, KernelPredictor, spec_kernels_of, timed_kernels
+from fadnet_nas.cost.kernel_model import Kernel, KernelLatencyModel, KernelPredictor, spec_kernels_of, timed_kernels
 from fadnet_nas.deploy import prepare
 from fadnet_nas.profile import main as profile_main
 from fadnet_nas.search.__main__ import main as search_main

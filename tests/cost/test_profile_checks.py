@@ -12,7 +12,7 @@ import yaml
 import fadnet_nas
 from fadnet_nas import cli, info
 from fadnet_nas.cost import load_profile
-from fadnet_nas.cost.kernels import KernelLatencyModel, Recording, spec_kernels_of
+from fadnet_nas.cost.kernel_model import KernelLatencyModel, Recording, spec_kernels_of
 from fadnet_nas.cost.profiles import device_profile
 from fadnet_nas.errors import ProfileError
 
