@@ -27,7 +27,7 @@ from fadnet_nas.data import EvalTransform, SyntheticStereo
 from fadnet_nas.data.synthetic import synthetic_stages
 from fadnet_nas.evaluation import constant_guess, evaluate
 from fadnet_nas.spec import resolve_spec
-from fadnet_nas.supernet.scoring import calibration_batches, recalibrate_bn
+from fadnet_nas.supernet.scorer import calibration_batches, recalibrate_bn
 from fadnet_nas.training import TrainConfig, Trainer, load_schedule
 
 

@@ -23,7 +23,7 @@ from ..deploy.runtime import Runtime
 from ..errors import TrainingError, UsageError
 from ..evaluation import constant_guess
 from ..spec import SearchSpace, Spec, padded_size
-from ..supernet.scoring import SupernetScorer
+from ..supernet.scorer import SupernetScorer
 from ..supernet.store import SupernetSettings, TrainedSupernet, find_supernet, open_trained, train_supernet
 from ..training import TRAINING_REVISION, load_schedule
 from .proxy import ProxyConfig, proxy_epe

@@ -33,7 +33,7 @@ from ..spec.space import MAX_RATIO
 from ..spec.spec import MAX_INPUT_SIZE
 from ..training import TRAINING_REVISION, TrainConfig, load_schedule
 from ..training.schedule import Schedule, scaled_schedule
-from .scoring import CachedDataset, SupernetScorer, calibration_batches
+from .scorer import CachedDataset, SupernetScorer, calibration_batches
 from .slicing import Pair, Supernet
 from .training import Sandwich, SupernetTrainer
 

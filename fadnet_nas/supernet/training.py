@@ -35,7 +35,7 @@ from ..spec import Spec
 from ..training import TrainConfig, Trainer
 from ..training.batches import mix_seed
 from ..training.losses import fadnet_loss
-from .scoring import calibration_batches, recalibrate_bn
+from .scorer import calibration_batches, recalibrate_bn
 from .slicing import Pair, Supernet
 
 UPPERS = ("widest", "maximal")
