@@ -72,7 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     report = cli.Reporter(args.json)
     if args.fit_published:
-        from .cost.published import write_published_profiles
+        from .cost.paper_profiles import write_published_profiles
 
         folder = Path(args.out) if args.out else PROFILES.folder()
         profiles = write_published_profiles(folder, "python -m fadnet_nas.profile --fit-published")

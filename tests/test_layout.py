@@ -104,7 +104,7 @@ def test_no_import_cycle():
 
 
 def test_the_graph_sees_imports_inside_functions():
-    assert "fadnet_nas.cost.published" in GRAPH["fadnet_nas.profile"]  # imported inside main()
+    assert "fadnet_nas.cost.paper_profiles" in GRAPH["fadnet_nas.profile"]  # imported inside main()
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))

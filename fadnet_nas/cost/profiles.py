@@ -26,7 +26,7 @@ counts by its percentage error, whatever its size). ``k`` itself is chosen on a 
 points (measured profiles, 5+ specs), or with a log-normal prior around a known value
 (the built-in profiles: four published points are too few for three free parameters, so
 ``k`` is pulled towards the datasheet ratio of peak fp32 rate to bandwidth; see
-:mod:`fadnet_nas.cost.published`), or fixed. numpy only, deterministic: refitting the same points
+:mod:`fadnet_nas.cost.paper_profiles`), or fixed. numpy only, deterministic: refitting the same points
 gives the same parameters. Leave-one-out refits the same way without the left-out point.
 
     >>> from fadnet_nas.cost.profiles import device_profile

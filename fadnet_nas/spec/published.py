@@ -4,7 +4,7 @@ Everything the toolkit knows about the published ladder lives here: the ratios (
 variant's spec file must have), the parameter count of the built model (equal to the released
 checkpoint's), the MACs at 576x960 (fvcore's count, correlation included), the SceneFlow test EPE
 (Table 6) and the runtimes per device (Tables 9 and 10). The built-in device profiles are fitted on
-those runtimes (:mod:`fadnet_nas.cost.published`); the README's table is :func:`markdown_table`
+those runtimes (:mod:`fadnet_nas.cost.paper_profiles`); the README's table is :func:`markdown_table`
 (a test keeps the two equal).
 
 >>> PUBLISHED["fadnet-s"].runtimes_ms["agx"]

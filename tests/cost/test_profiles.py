@@ -10,6 +10,7 @@ import yaml
 import fadnet_nas
 from fadnet_nas.cost.layers import spec_costs
 from fadnet_nas.cost.macs import fvcore_macs
+from fadnet_nas.cost.paper_profiles import published_profile
 from fadnet_nas.cost.profiles import (
     LatencyPoint,
     RooflineModel,
@@ -19,7 +20,6 @@ from fadnet_nas.cost.profiles import (
     list_profiles,
     load_profile,
 )
-from fadnet_nas.cost.published import published_profile
 from fadnet_nas.errors import ProfileError
 from fadnet_nas.spec.published import PUBLISHED, PUBLISHED_DEVICES
 
