@@ -8,7 +8,7 @@
 """
 
 from .published import PUBLISHED, PublishedVariant
-from .registry import list_variants, resolve_spec, variant
+from .variants import list_variants, resolve_spec, variant
 from .size import SIZE_MULTIPLE, check_size, padded_size
 from .space import IntDomain, SearchSpace, list_spaces, load_space, search_space
 from .spec import CorrelationSpec, Spec, dump_spec, dumps_spec, load_spec, spec_from_dict
