@@ -253,3 +253,13 @@ def _imported(path: Path) -> list[str]:
 def test_no_import_of_sqlalchemy_or_of_optunas_private_modules(name):
     bad = sorted({m for m in _imported(MODULES[name]) if PRIVATE.match(m)})
     assert not bad, f"{name} imports {bad}: write Optuna's storage through its public API"
+
+
+def test_no_two_modules_share_a_file_name():
+    """A name says one role: ``kernel_model.py`` and ``kernels.py``, not two ``kernels.py`` (packages' ``__init__``
+    and ``__main__`` aside)."""
+    seen: dict[str, list[str]] = {}
+    for path in PACKAGE.rglob("*.py"):
+        if path.name not in ("__init__.py", "__main__.py"):
+            seen.setdefault(path.name, []).append(str(path.relative_to(PACKAGE)))
+    assert not {name: paths for name, paths in seen.items() if len(paths) > 1}

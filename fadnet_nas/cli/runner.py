@@ -16,7 +16,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "evaluate": ("fadnet_nas.evaluate", "score trained weights on stereo benchmarks"),
     "predict": ("fadnet_nas.predict", "disparity of your own stereo pair"),
     "search": ("fadnet_nas.search.__main__", "latency-constrained search over a space of specs (Optuna)"),
-    "export": ("fadnet_nas.export", "re-export a study's best.yaml, Pareto variants and plot"),
+    "export": ("fadnet_nas.export.__main__", "re-export a study's best.yaml, Pareto variants and plot"),
     "profile": ("fadnet_nas.profile", "measure a device and write its latency profile"),
     "data": ("fadnet_nas.data.__main__", "stereo data tools (preview samples as PNG files)"),
     "supernet": ("fadnet_nas.supernet.__main__", "train a weight-sharing supernet and score subnets of it"),

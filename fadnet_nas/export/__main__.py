@@ -11,13 +11,13 @@ from collections.abc import Sequence
 
 import optuna
 
-from . import cli
-from .errors import EXIT_OK, CheckpointError, UsageError
-from .files.names import output_folder, safe_name
-from .search.accuracy import SupernetAccuracy
-from .search.export import export_report, export_study
-from .search.study import DEFAULT_STORAGE, make_storage
-from .supernet.store import open_trained
+from .. import cli
+from ..errors import EXIT_OK, CheckpointError, UsageError
+from ..files.names import output_folder, safe_name
+from ..search.accuracy import SupernetAccuracy
+from ..search.export import export_report, export_study
+from ..search.study import DEFAULT_STORAGE, make_storage
+from ..supernet.store import open_trained
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,7 +10,7 @@ import pytest
 import fadnet_nas.cli
 import fadnet_nas.search.__main__ as search_command
 from fadnet_nas.errors import TrainingError
-from fadnet_nas.export import main as export_main
+from fadnet_nas.export.__main__ import main as export_main
 from fadnet_nas.search import accuracy as accuracy_module
 from fadnet_nas.spec.space import SPACES
 

@@ -21,7 +21,7 @@ import pytest
 import fadnet_nas
 import fadnet_nas.cli
 from fadnet_nas.cost.profiles import device_profile
-from fadnet_nas.export import main as export_main
+from fadnet_nas.export.__main__ import main as export_main
 from fadnet_nas.search.__main__ import main as search_main
 from fadnet_nas.spec.space import SPACES
 
