@@ -32,7 +32,7 @@ def _pair(tmp_path, height, width):
 
 
 @pytest.mark.parametrize("out, message", [
-    ("/proc/fadnet-disparity.png", "-o/--out /proc: cannot write there"),
+    ("/proc/fadnet-disparity.png", "--out /proc: cannot write there"),
     ("{tmp}", "is a folder; give a file name"),
 ])
 def test_an_unwritable_output_fails_before_the_model_runs(setup, out, message):

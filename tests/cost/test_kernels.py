@@ -79,5 +79,5 @@ def test_kernel_model_refuses_backends_that_hide_their_kernels(tmp_path, capsys)
     code = run(profile_main, ["--device", "cpu", "--name", "k", "-o", str(tmp_path / "k.yaml"), "--backend", "compiled",
                               "--model", "kernel"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code != 0 and len(err) == 1 and "--model roofline" in err[0]
+    assert code != 0 and len(err) == 1 and err[0].startswith("error: --model kernel:") and "roofline model" in err[0]
     assert not (tmp_path / "k.yaml").exists()

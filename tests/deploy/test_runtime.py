@@ -72,7 +72,7 @@ def test_info_refuses_a_profile_measured_with_another_runtime(capsys):
     code = run(info_main, ["--spec", "fadnet-t", "--device", "agx", "--latency", "--precision", "bf16"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code != 0 and len(err) == 1
-    assert "agx" in err[0] and "measured with --backend eager --precision fp32" in err[0]
+    assert "agx" in err[0] and "measured with backend eager, precision fp32" in err[0]
 
 
 def test_a_profile_records_its_runtime_and_serves_only_it(tmp_path, capsys):
