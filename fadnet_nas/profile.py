@@ -2,7 +2,7 @@
 
 Run it on the target device itself. It times a calibration set of specs (ratio pairs E:D of
 one base spec) with ``--backend``/``--precision``: on the eager backends every kernel of their
-forwards too, for the kernel-level model of :mod:`fadnet_nas.cost.kernels` (``--model auto``);
+forwards too, for the kernel-level model of :mod:`fadnet_nas.cost.kernel_model` (``--model auto``);
 it also fits the per-layer roofline of :mod:`fadnet_nas.cost.profiles` (the only model of the
 compiled and ONNX Runtime backends, or with ``--model roofline``). It then times held-out specs
 it did not fit on and reports how well the profile predicts them (MAPE). The profile (models,
@@ -72,10 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     report = cli.Reporter(args.json)
     if args.fit_published:
-        from .cost.published import write_published_profiles
+        from .cost.paper_profiles import write_published_profiles
 
         folder = Path(args.out) if args.out else PROFILES.folder()
-        profiles = write_published_profiles(folder)
+        profiles = write_published_profiles(folder, "python -m fadnet_nas.profile --fit-published")
         for profile in profiles:
             report.say(f"{profile.name:8s} loo errors {' '.join(f'{100 * e:+.1f}%' for e in profile.loo_errors)}"
                        f"  (MAPE {profile.loo_mape:.1f} %) -> {folder / (profile.name + '.yaml')}")
@@ -100,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     torch.set_grad_enabled(False)
     profile = profile_device(args.name, base, calibration, holdout, height, width, device, args.warmup,
                              args.repeats, args.balance, command, progress=not args.no_progress, runtime=runtime,
-                             kernel_level=kernel_level)
+                             kernel_level=kernel_level, balance_given="given (--balance)")
     profile.dump(args.out)
     report.say(format_report(profile))
     report.say(f"wrote {args.out}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import re
 import sys
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import pytest
 import tomllib
 
 import fadnet_nas
+from fadnet_nas import cli
 from fadnet_nas.cli import VERBS
 
 from .helpers import ROOT
@@ -102,7 +104,7 @@ def test_no_import_cycle():
 
 
 def test_the_graph_sees_imports_inside_functions():
-    assert "fadnet_nas.cost.published" in GRAPH["fadnet_nas.profile"]  # imported inside main()
+    assert "fadnet_nas.cost.paper_profiles" in GRAPH["fadnet_nas.profile"]  # imported inside main()
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))
@@ -155,7 +157,7 @@ VOCABULARY = {
 # (deploy has a --precision of its own: the exported graph's float type, fp32 or fp16)
 SPELLING = {"size": ("--height", "--width"), "device": ("--device",), "out": ("-o", "--out"),
             "progress": ("--no-progress",), "json": ("--json",), "runtime": ("--backend",)}
-OLD_SPELLINGS = ("--size", "--synthetic-size", "--output", "--output-dir", "--quiet")
+OLD_SPELLINGS = ("--size", "--synthetic-size", "--output", "--output-dir", "--quiet", *cli.SUPERNET_OLD_SPELLINGS)
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))
@@ -179,9 +181,85 @@ def test_every_command_spells_the_shared_options_the_same_way(verb):
     ("profile", "--output-dir", ["--fit-published", "--output-dir", "d"], {"out": "d"}),
     ("evaluate", "--synthetic-size", ["--spec", "s", "--weights", "w", "--synthetic-size", "64x128"],
      {"synthetic_size": "64x128"}),
+    ("search", "--supernet-max", ["--budget-ms", "66", "--supernet-max", "2,2"], {"supernet_max_ratios": "2,2"}),
+    ("search", "--supernet-random", ["--budget-ms", "66", "--supernet-random", "2"], {"supernet_random_subnets": 2}),
+    ("search", "--supernet-val-samples", ["--budget-ms", "66", "--supernet-val-samples", "8"],
+     {"supernet_score_samples": 8}),
 ])
 def test_old_spellings_still_work_with_a_deprecation_warning(verb, old, args, expected, capsys):
     parsed = _parser(verb).parse_args(args)
     for key, value in expected.items():
         assert getattr(parsed, key) == value
     assert f"warning: {old} is deprecated; use " in capsys.readouterr().err
+
+
+def test_a_supernet_setting_has_one_definition_and_one_name_in_search_and_supernet():
+    search, supernet = _options(_parser("search")), _options(_parser("supernet"))
+    for name in cli.SUPERNET_SETTINGS:
+        ours, theirs = search[f"--supernet-{name}"], supernet[f"--{name}"]
+        assert (ours.type, ours.choices, ours.metavar) == (theirs.type, theirs.choices, theirs.metavar), name
+        if name not in ("root", "max-ratios"):  # (their defaults: OUT/supernets; the pairs within the budget)
+            assert (ours.default, ours.help.split("; deprecated")[0]) == (theirs.default, theirs.help), name
+    # search has no supernet option but these, and supernet spells none of them another way
+    assert {o for o in search if o.startswith("--supernet-")} == {f"--supernet-{n}" for n in cli.SUPERNET_SETTINGS}
+    dests = {a.dest for a in _parser("supernet")._actions}
+    assert {n.replace("-", "_") for n in cli.SUPERNET_SETTINGS} <= dests
+
+
+# -- the command shell knows the flags, the library its own words -------------------------------------
+
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+#: ``--flag`` strings the library may hold: not options of ours (module -> strings, and why)
+FOREIGN_FLAGS = {
+    "fadnet_nas.deploy.kernels": {"--version"},  # asks the C++ compiler its version
+    # the trainer is being split (issue 30's Trainer point, another branch); its stop message moves with it
+    "fadnet_nas.training.trainer": {"--resume"},
+}
+
+
+def _strings(tree: ast.AST) -> list[tuple[int, str]]:
+    """Every string literal of a module but its docstrings (f-strings by their literal parts)."""
+    docstrings = {id(node.body[0].value) for node in ast.walk(tree)
+                  if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body
+                  and isinstance(node.body[0], ast.Expr) and isinstance(node.body[0].value, ast.Constant)}
+    return [(node.lineno, node.value) for node in ast.walk(tree)
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings]
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if not _is_command(m) and not m.startswith("fadnet_nas.cli")))
+def test_no_command_line_flag_in_the_library(name):
+    tree = ast.parse(MODULES[name].read_text(encoding="utf-8"))
+    found = [f"{MODULES[name].name}:{line}: {flag}" for line, text in _strings(tree) for flag in FLAG.findall(text)
+             if flag not in FOREIGN_FLAGS.get(name, ())]
+    assert not found, f"{name} names command-line options (name the field; cli/flags.py maps it): {found}"
+
+
+# -- another library's insides ---------------------------------------------------------------------------
+
+PRIVATE = re.compile(r"^(sqlalchemy(\.|$)|optuna(\.[a-z]\w*)*\._)")
+
+
+def _imported(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names += [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+    return names
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_import_of_sqlalchemy_or_of_optunas_private_modules(name):
+    bad = sorted({m for m in _imported(MODULES[name]) if PRIVATE.match(m)})
+    assert not bad, f"{name} imports {bad}: write Optuna's storage through its public API"
+
+
+def test_no_two_modules_share_a_file_name():
+    """A name says one role: ``kernel_model.py`` and ``kernels.py``, not two ``kernels.py`` (packages' ``__init__``
+    and ``__main__`` aside)."""
+    seen: dict[str, list[str]] = {}
+    for path in PACKAGE.rglob("*.py"):
+        if path.name not in ("__init__.py", "__main__.py"):
+            seen.setdefault(path.name, []).append(str(path.relative_to(PACKAGE)))
+    assert not {name: paths for name, paths in seen.items() if len(paths) > 1}

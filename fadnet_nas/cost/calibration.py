@@ -22,7 +22,7 @@ from ..deploy.runtime import DEFAULT_RUNTIME, Runtime, prepare
 from ..errors import UsageError
 from ..model import build_model
 from ..spec import Spec
-from .kernels import KernelLatencyModel, timed_kernels
+from .kernel_model import KernelLatencyModel, timed_kernels
 from .profiles import DeviceProfile, LatencyPoint, calibrate, mape
 from .timing import measure_latency
 
@@ -36,19 +36,19 @@ KERNEL_REPEATS = 3
 FALLBACK_BALANCE_PRIOR = (10.0, float(np.log(4.0)))
 
 
-def parse_ratio_pairs(text: str, option: str = "--calibration") -> list[tuple[int, int]]:
-    """``"1:1,4:4"`` -> ``[(1, 1), (4, 4)]``; anything else is a :class:`UsageError` naming ``option``."""
+def parse_ratio_pairs(text: str, what: str = "calibration pairs") -> list[tuple[int, int]]:
+    """``"1:1,4:4"`` -> ``[(1, 1), (4, 4)]``; anything else is a :class:`UsageError` about ``what``."""
     pairs = []
     for item in filter(None, (s.strip() for s in text.split(","))):
         try:
             e, d = (int(v) for v in item.split(":"))
         except ValueError:
-            raise UsageError(f"{option}: expected E:D pairs like 1:1,4:4, got {item!r}") from None
+            raise UsageError(f"expected E:D pairs like 1:1,4:4, got {item!r}", field=what) from None
         if e < 1 or d < 1:
-            raise UsageError(f"{option}: {item!r}: E and D must be at least 1")
+            raise UsageError(f"{item!r}: E and D must be at least 1", field=what)
         pairs.append((e, d))
     if not pairs:
-        raise UsageError(f"{option}: no E:D pairs given")
+        raise UsageError("no E:D pairs given", field=what)
     return pairs
 
 
@@ -57,7 +57,7 @@ def holdout_pairs(count: int, exclude: Sequence[tuple[int, int]], seed: int = 0,
     rng = np.random.default_rng(seed)
     pool = [(e, d) for e in range(1, max_ratio + 1) for d in range(1, max_ratio + 1) if (e, d) not in set(exclude)]
     if count > len(pool):
-        raise UsageError(f"--holdout: at most {len(pool)} held-out pairs are available, asked for {count}")
+        raise UsageError(f"at most {len(pool)} held-out pairs are available, asked for {count}", field="held-out pairs")
     return [pool[i] for i in rng.choice(len(pool), size=count, replace=False)]
 
 
@@ -109,30 +109,33 @@ def measure_points(base: Spec, pairs: Sequence[tuple[int, int]], height: int, wi
 def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]], holdout: Sequence[tuple[int, int]],
                    height: int, width: int, device: torch.device, warmup: int = 3, repeats: int = 10,
                    balance: float | None = None, created_by: str = "", progress: bool = True,
-                   runtime: Runtime = DEFAULT_RUNTIME, kernel_level: bool = True) -> DeviceProfile:
+                   runtime: Runtime = DEFAULT_RUNTIME, kernel_level: bool = True,
+                   balance_given: str = "given") -> DeviceProfile:
     """Measure, fit on ``calibration``, evaluate on ``holdout``: a complete measured profile.
+
+    ``balance``: a fixed balance P/B instead of a fitted one, recorded with the source ``balance_given``.
 
     ``kernel_level`` (eager backends only: the compiled and ONNX Runtime graphs hide their kernels from
     PyTorch's dispatcher) also times every kernel of the calibration forwards and predicts with the
-    kernel-level model of :mod:`.kernels`; the roofline is fitted on the same points either way.
+    kernel-level model of :mod:`.kernel_model`; the roofline is fitted on the same points either way.
     """
     if kernel_level and runtime.backend != "eager":
-        raise UsageError(f"--model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher cannot see; "
-                         "use --model roofline with it")
+        raise UsageError(f"latency model kernel: the {runtime.backend} backend runs kernels PyTorch's dispatcher "
+                         "cannot see; use the roofline model with it", field="latency model")
     recordings: list | None = [] if kernel_level else None
     points = measure_points(base, calibration, height, width, device, warmup, repeats, progress, "calibration", runtime,
                             recordings)
     prior = FALLBACK_BALANCE_PRIOR if balance is None and len(points) < 3 else None
-    source = "given (--balance)" if balance is not None else (
+    source = balance_given if balance is not None else (
         f"fitted, prior {prior[0]:g} MAC/byte (sigma ln 4): fewer than 3 points" if prior else "fitted")
     profile = calibrate(name, describe_device(device), points, balance=balance, balance_prior=prior,
                         balance_source=source, created_by=created_by)
-    kernel_model = KernelLatencyModel.calibrate(recordings, [p.latency_ms for p in points]) if kernel_level else None
+    kernel_model = KernelLatencyModel.calibrate(recordings, [p.latency_ms for p in points], (height, width)) \
+        if kernel_level else None
     if kernel_model is not None:  # its in-sample errors replace the roofline's
         fit_errors = tuple(kernel_model.predict_ms(r) / p.latency_ms - 1.0 for r, p in zip(recordings, points))
         profile = dataclasses.replace(profile, fit_errors=fit_errors, loo_errors=())
-    profile = dataclasses.replace(profile, backend=runtime.backend, precision=runtime.precision, kernel_model=kernel_model,
-                                  kernel_size=(height, width) if kernel_level else None)
+    profile = dataclasses.replace(profile, backend=runtime.backend, precision=runtime.precision, model=kernel_model)
     held = measure_points(base, holdout, height, width, device, warmup, repeats, progress, "held-out", runtime) \
         if holdout else []
     rows = []
@@ -147,15 +150,15 @@ def profile_device(name: str, base: Spec, calibration: Sequence[tuple[int, int]]
 
 def format_report(profile: DeviceProfile) -> str:
     """The text ``python -m fadnet_nas.profile`` prints: the model, every point, the errors."""
-    m = profile.model
+    m = profile.roofline
     lines = [f"profile '{profile.name}': {profile.description}",
              f"model    P {m.macs_per_s / 1e9:.1f} GMAC/s, B {m.bytes_per_s / 1e9:.2f} GB/s "
              f"(balance {m.balance_macs_per_byte:.2f} MAC/byte, {m.balance_source}), "
              f"overhead {m.overhead_ms_per_layer * 1e3:.2f} us/layer"]
-    if profile.kernel_model is not None:
-        k = profile.kernel_model
+    k = profile.model
+    if isinstance(k, KernelLatencyModel):
         lines[-1] = lines[-1].replace("model    ", "roofline ")
-        lines.append(f"model    kernel-level at {profile.kernel_size[0]}x{profile.kernel_size[1]}: "
+        lines.append(f"model    kernel-level at {k.size[0]}x{k.size[1]}: "
                      f"{len(k.predictor.groups)} kernel groups, {len(k.predictor.kinds)} kinds; scale {k.scale:.3f}, "
                      f"overhead {k.overhead_ms_per_op * 1e3:.1f} us/op ({profile.backend}/{profile.precision})")
     for point, fit_error, loo in zip(profile.points, profile.fit_errors, list(profile.loo_errors) or [None] * len(profile.points)):

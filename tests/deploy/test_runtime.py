@@ -53,8 +53,9 @@ def test_eager_bf16_runner_is_close_and_returns_fp32(tiny_t, pair):
 def test_runtime_errors_are_one_line_usage_errors():
     with pytest.raises(UsageError, match="no bfloat16 convolutions"):
         check_runtime("onnxruntime", "bf16")
-    with pytest.raises(UsageError, match="--backend"):
+    with pytest.raises(UsageError, match="^backend: 'tensorrt' is not one of") as error:  # the library's word
         check_runtime("tensorrt", "fp32")
+    assert error.value.field == "backend"
 
 
 def test_info_measures_latency_with_a_backend(capsys):
@@ -71,7 +72,7 @@ def test_info_refuses_a_profile_measured_with_another_runtime(capsys):
     code = run(info_main, ["--spec", "fadnet-t", "--device", "agx", "--latency", "--precision", "bf16"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code != 0 and len(err) == 1
-    assert "agx" in err[0] and "measured with --backend eager --precision fp32" in err[0]
+    assert "agx" in err[0] and "measured with backend eager, precision fp32" in err[0]
 
 
 def test_a_profile_records_its_runtime_and_serves_only_it(tmp_path, capsys):

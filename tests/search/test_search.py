@@ -21,7 +21,7 @@ import pytest
 import fadnet_nas
 import fadnet_nas.cli
 from fadnet_nas.cost.profiles import device_profile
-from fadnet_nas.export import main as export_main
+from fadnet_nas.export.__main__ import main as export_main
 from fadnet_nas.search.__main__ import main as search_main
 from fadnet_nas.spec.space import SPACES
 
@@ -185,7 +185,7 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip: must be greater than 0"),
-                                                      ("--supernet-val-samples", "0", "--supernet-val-samples: must be at least 1")])
+                                                      ("--supernet-score-samples", "0", "--supernet-score-samples: must be at least 1")])
 def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, message):
     proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", flag, value,
                            "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
@@ -258,11 +258,9 @@ def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
     # which accuracy estimate scored each trial (the default: the supernet)
     sources = [{a["key"]: a["value"] for a in t["user_attrs"]}.get("accuracy_source") for t in trials if t["state"] == "Complete"]
     assert sources and set(sources) == {"supernet"}
-    # the exported trials carry their names (a re-export in another test may have renamed them)
-    shown = {t["number"]: a["value"] for t in trials for a in t["user_attrs"] if a["key"] == "variant"}
-    exported = _study(tmp_path).user_attrs["exported_variants"]
-    assert shown and {name for value in shown.values() for name in value.split(", ")} == set(exported)
-    assert all(number in shown for number in exported.values())
+    # the study shows the exported names (a re-export in another test may have renamed them)
+    shown = {a["key"]: json.loads(a["value"]) for a in detail["user_attrs"]}
+    assert shown["exported_variants"] and shown["exported_variants"] == _study(tmp_path).user_attrs["exported_variants"]
 
 
 # ---- several workers on one PostgreSQL study --------------------------------------------------
@@ -357,7 +355,7 @@ def test_the_default_search_scores_by_a_supernet_it_trains_once_and_reuses_for_a
     fadnet_nas.load_checkpoint(model, tmp_path / "studies" / entry["weights"])
     # a tighter budget needs only narrower subnets: the same supernet is reused, nothing is trained; scored over
     # more validation pairs than its own, the trials say so in their cache key
-    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40", "--supernet-val-samples", "3"]) == 0
+    assert fadnet_nas.cli.run(search_main, [*args, "--budget-ms", "40", "--supernet-score-samples", "3"]) == 0
     out = capsys.readouterr().out
     assert f"reusing supernet {supernet_hash}" in out and "training supernet" not in out
     assert f"scored by the supernet {supernet_hash} on 3 validation pairs" in out

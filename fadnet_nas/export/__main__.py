@@ -11,13 +11,13 @@ from collections.abc import Sequence
 
 import optuna
 
-from . import cli
-from .errors import EXIT_OK, CheckpointError, UsageError
-from .files.names import output_folder, safe_name
-from .search.accuracy import SupernetAccuracy
-from .search.export import export_report, export_study
-from .search.study import DEFAULT_STORAGE, make_storage
-from .supernet.store import open_trained
+from .. import cli
+from ..errors import EXIT_OK, CheckpointError, UsageError
+from ..files.names import output_folder, safe_name
+from ..search.accuracy import SupernetAccuracy
+from ..search.export import export_report, export_study
+from ..search.study import DEFAULT_STORAGE, make_storage
+from ..supernet.store import open_trained
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"(studies: {', '.join(names) or 'none'})") from None
     settings = study.user_attrs.get("settings", {})
     default = f"{str(settings.get('device', 'search')).split(':', 1)[-1]}-{settings.get('budget_ms', 0):g}ms"
-    prefix = safe_name(args.names or default, "--names")
+    prefix = safe_name(args.names or default, "variant names")
     output_folder(args.out)
     report = cli.Reporter(args.json)
     weights, source = None, None
@@ -52,8 +52,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             weights, source = accuracy.weights, f"supernet {accuracy.trained.content_hash}"
         except CheckpointError as exc:
             report.say(f"warning: the study's supernet is not readable ({exc}); exporting specs without weights")
-    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, storage=storage,
-                                                     weights=weights, weights_source=source)))
+    report.report(*export_report(study, export_study(study, args.out, prefix, args.tiers, weights=weights,
+                                                     weights_source=source)))
     return EXIT_OK
 
 
