@@ -189,7 +189,14 @@ def build_dataset(
         if DATASETS[source.name].needs_path and source.path is None:
             raise DataError(f"{source.name} needs a folder, as {source.name}:PATH", field=what)
     config = synthetic if synthetic is not None else SyntheticConfig()
-    parts = [DATASETS[s.name].build(s, split, transform, config, seed) for s in sources]
+    parts = []
+    for source in sources:
+        try:
+            parts.append(DATASETS[source.name].build(source, split, transform, config, seed))
+        except DataError as error:  # a reader's complaint about its folder: said as about this setting
+            if error.field is not None:
+                raise
+            raise DataError(str(error), field=what) from None
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
 

@@ -259,7 +259,7 @@ def test_dashboard_json_api_shows_names_and_infeasible_trials(quick_study):
     sources = [{a["key"]: a["value"] for a in t["user_attrs"]}.get("accuracy_source") for t in trials if t["state"] == "Complete"]
     assert sources and set(sources) == {"supernet"}
     # the study shows the exported names (a re-export in another test may have renamed them)
-    shown = {a["key"]: json.loads(a["value"]) for a in detail["user_attrs"]}
+    shown = {a["key"]: json.loads(a["value"]) for a in detail["user_attrs"] if a["key"].startswith("exported_")}
     assert shown["exported_variants"] and shown["exported_variants"] == _study(tmp_path).user_attrs["exported_variants"]
 
 
