@@ -253,10 +253,6 @@ class KernelPredictor:
             raise fields.fail("kinds", f"expected a mapping of kernel kind: coefficients, got a {type(kinds).__name__}")
         for kind, coef in kinds.items():
             predictor.kinds[str(kind)] = _coefficients(fields.at("kinds"), str(kind), coef, _columns(str(kind), pooled=True))
-        missing = [kind for kind in CONV_KINDS if kind not in predictor.kinds]
-        if missing:  # every forward of the network runs both: a profile without them cannot price one
-            raise fields.fail("kinds", f"has no predictor of {', '.join(map(repr, missing))} kernels, which every "
-                                       "FADNet++ forward runs")
         return predictor
 
 
@@ -313,14 +309,21 @@ class KernelLatencyModel:
     @classmethod
     def from_dict(cls, data: Any, fields: Fields | None = None) -> KernelLatencyModel:
         """The model ``to_dict`` wrote, every field checked: a scale > 0, an overhead >= 0, finite coefficients of
-        the documented count, a ``kinds`` mapping with the convolutions (errors name the file and the field)."""
+        the documented count, a ``kinds`` mapping with the convolutions (errors name the file and the field).
+
+        The convolution kinds are required here, of a model that prices whole forwards, not of every
+        :class:`KernelPredictor`: a predictor fitted on some kernels alone is a valid one."""
         fields = fields or Fields("<kernel model>", error=ProfileError)
         fields.mapping(data, ("kind", "scale", "overhead_ms_per_op", "predictor", "height", "width"),
                        required=("scale", "overhead_ms_per_op", "predictor"))
         if data.get("kind", "kernel-level") != "kernel-level":
             raise fields.fail("kind", f"expected 'kernel-level', got {data['kind']!r}")
-        return cls(KernelPredictor.from_dict(data["predictor"], fields.at("predictor")),
-                   fields.number("scale", data["scale"], positive=True),
+        predictor = KernelPredictor.from_dict(data["predictor"], fields.at("predictor"))
+        missing = [kind for kind in CONV_KINDS if kind not in predictor.kinds]
+        if missing:  # every forward of the network runs both: a model without them cannot price one
+            raise fields.at("predictor").fail("kinds", f"has no predictor of {', '.join(map(repr, missing))} kernels, "
+                                                       "which every FADNet++ forward runs")
+        return cls(predictor, fields.number("scale", data["scale"], positive=True),
                    fields.number("overhead_ms_per_op", data["overhead_ms_per_op"], minimum=0.0))
 
 

@@ -8,8 +8,9 @@ import torch
 import fadnet_nas
 from fadnet_nas.cli import run
 from fadnet_nas.cost import load_profile
-from fadnet_nas.cost.kernels import Kernel, KernelPredictor, spec_kernels_of, timed_kernels
+from fadnet_nas.cost.kernels import Kernel, KernelLatencyModel, KernelPredictor, spec_kernels_of, timed_kernels
 from fadnet_nas.deploy import prepare
+from fadnet_nas.errors import ProfileError
 from fadnet_nas.profile import main as profile_main
 from fadnet_nas.search.__main__ import main as search_main
 from fadnet_nas.spec.space import SPACES
@@ -33,14 +34,22 @@ def test_a_group_fit_recovers_a_staircase_and_falls_back_per_kind():
     for cin in (4, 8, 12, 16, 20, 24, 32, 40):
         for cout in (4, 16, 24, 32):
             seconds = 1e-6 * ((-(-cin // 16)) * (-(-cout // 16)) * 50 + cin * cout * 0.1 + 3)
-            for kind in ("conv", "deconv"):  # a profile must price both (every forward runs both)
-                samples.append(Kernel(kind, (kind, 3, 1, 64, 128, "torch.float32"), (float(cin), float(cout)), seconds))
+            samples.append(Kernel("conv", ("conv", 3, 1, 64, 128, "torch.float32"), (float(cin), float(cout)), seconds))
     predictor = KernelPredictor.fit(samples)
     for k in samples:
         assert predictor.predict(k) == pytest.approx(k.seconds, rel=1e-6)
     unseen = Kernel("conv", ("conv", 3, 1, 32, 64, "torch.float32"), (8.0, 8.0))  # another size: the pooled fit
     assert predictor.predict(unseen) > 0
     assert KernelPredictor.from_dict(predictor.to_dict()).predict(samples[5]) == pytest.approx(predictor.predict(samples[5]))
+
+
+def test_the_convolution_kinds_are_required_of_a_kernel_model_not_of_a_predictor():
+    samples = [Kernel("conv", ("conv", 3, 1, 64, 128, "torch.float32"), (float(c), float(c + 4)), 1e-6 * c) for c in range(4, 40, 4)]
+    predictor = KernelPredictor.fit(samples)  # convolutions only: a valid predictor, saved and read back
+    assert KernelPredictor.from_dict(predictor.to_dict()).kinds.keys() == {"conv"}
+    model = KernelLatencyModel(predictor, scale=1.0).to_dict()
+    with pytest.raises(ProfileError, match=r"^<kernel model>: predictor\.kinds: has no predictor of 'deconv' kernels"):
+        KernelLatencyModel.from_dict(model)  # a model prices whole forwards, which run deconvolutions too
 
 
 def test_a_kernel_profile_predicts_its_calibration_specs_within_its_recorded_error(tmp_path):
