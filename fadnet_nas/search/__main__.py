@@ -51,6 +51,7 @@ from .study import (
     open_study,
     requeue_interrupted,
     run_search,
+    storage_lock,
 )
 
 DEFAULT_TRIALS, DEFAULT_PROXY_STEPS = 40, ProxyConfig.steps  # the TPE default (proxy training: 12 min on 2 cores)
@@ -79,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"finished trials the study should hold (all workers together; default {DEFAULT_TRIALS}, "
                         f"--quick {QUICK['trials']})")
     p.add_argument("--timeout", type=cli.finite_positive_float, default=None, metavar="S", help="stop starting trials after S seconds")
-    p.add_argument("--seed", type=cli.seed, default=0, help="sampler seed (the proxy training always uses seed 0)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="sampler seed (not of grid, whose order every worker shares; the proxy "
+                        "training always uses seed 0)")
     p.add_argument("--sampler", choices=("auto", *SAMPLERS), default="auto",
                    help="auto (default): with the supernet, every pair that could meet the budget is scored (a grid over "
                         "the feasible pairs, fastest first: a score costs seconds), then tpe for any further --trials; "
@@ -198,26 +200,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "frames: they have no valid ground truth to score candidates on")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
-    study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
-    if "proxy_constant_epe" not in study.user_attrs:
-        study.set_user_attr("proxy_constant_epe", constant)
-        study.set_user_attr("accuracy_floor_epe", constant)
-        study.set_user_attr("accuracy_source", accuracy.source)
-        if kind == "supernet":
-            study.set_user_attr("supernet_folder", str(accuracy.trained.folder.resolve()))
-    if feasible_grid:
-        per_pair = len(space.precisions or (None,))
-        trials = args.trials or (min(QUICK["trials"], len(covered) * per_pair) if args.quick else len(covered) * per_pair)
-        queued = _enqueue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
-        if queued:
-            report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
-    elif created and sampler != "grid" and not args.no_published:
-        queued = enqueue_published(study, space, base)
-        if queued:
-            report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
-    retried = requeue_interrupted(study)
-    if retried:
-        report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
+    with storage_lock(storage, f"queue:{name}"):  # workers starting together queue each candidate once
+        study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
+        if "proxy_constant_epe" not in study.user_attrs:
+            study.set_user_attr("proxy_constant_epe", constant)
+            study.set_user_attr("accuracy_floor_epe", constant)
+            study.set_user_attr("accuracy_source", accuracy.source)
+            if kind == "supernet":
+                study.set_user_attr("supernet_folder", str(accuracy.trained.folder.resolve()))
+        if feasible_grid:
+            per_pair = len(space.precisions or (None,))
+            trials = args.trials or (min(QUICK["trials"], len(covered) * per_pair) if args.quick else len(covered) * per_pair)
+            queued = _enqueue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
+            if queued:
+                report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
+        elif created and sampler != "grid" and not args.no_published:
+            queued = enqueue_published(study, space, base)
+            if queued:
+                report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
+        retried = requeue_interrupted(study)
+        if retried:
+            report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     scored_by = (f"supernet {accuracy.supernet_hash} on {accuracy.score_samples} validation pairs" if kind == "supernet" else
                  f"proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size}")

@@ -6,19 +6,30 @@ together, and rerunning an interrupted command resumes it. A worker also *drains
 exits: while other workers' trials are RUNNING it waits, failing stale ones (a killed worker's
 trial becomes FAIL once its heartbeat is older than the grace period) and running the WAITING
 retries that :class:`optuna.storages.RetryHeartbeatStaleTrialCallback` enqueues for them, so
-a killed worker loses nothing.
+a killed worker loses nothing. A trial that another worker is running counts toward N too, so two
+workers together run N candidates, not N each.
+
+Workers may start at the same moment on a new storage: :func:`make_storage` retries when another
+process creates the schema at the same time (SQLite and PostgreSQL), and :func:`storage_lock` lets
+one worker at a time queue trials, so the study holds each queued candidate once.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import logging
+import random
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import optuna
+import sqlalchemy
 from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
@@ -32,6 +43,12 @@ DEFAULT_STORAGE = "sqlite:///studies/fadnet.db"
 SAMPLERS = ("tpe", "random", "grid", "nsga2")
 METRIC_NAMES = ["EPE", "latency_ms"]
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+#: what counts toward ``--trials``: finished trials and those that some worker is running
+TAKEN = (*FINISHED, TrialState.RUNNING)
+#: tries at opening a storage whose schema another process may be creating at the same moment
+SCHEMA_ATTEMPTS = 6
+#: the words of the errors such a race gives: SQLite's, PostgreSQL's (psycopg2) and SQLAlchemy's
+_SCHEMA_RACE = ("already exists", "duplicate key", "unique constraint", "database is locked")
 
 
 @dataclass(frozen=True)
@@ -69,16 +86,67 @@ def make_storage(url: str, heartbeat_interval: int = 10, grace_period: int = 30,
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise UsageError(f"--storage: cannot create the folder of {path} ({exc.strerror or exc})") from None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+    for attempt in range(1, SCHEMA_ATTEMPTS + 1):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            try:
+                return RDBStorage(url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
+                                  heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry))
+            except ImportError as exc:
+                raise UsageError(f"--storage: {url}: the database driver is missing ({exc}); "
+                                  "for PostgreSQL: pip install -e .[distributed]") from None
+            except Exception as exc:  # sqlalchemy's connection errors are many classes
+                if attempt < SCHEMA_ATTEMPTS and _schema_race(exc):
+                    # another worker is creating the tables (or the version row) right now: once it has, they exist
+                    time.sleep(random.uniform(0.05, 0.2) * attempt)
+                    continue
+                raise UsageError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
+    raise AssertionError("unreachable")  # the last attempt returns or raises
+
+
+def _schema_race(exc: Exception) -> bool:
+    """Whether ``exc`` is what creating the schema gives when another process creates it at the same moment."""
+    return isinstance(exc, sqlalchemy.exc.DBAPIError) and any(words in str(exc).lower() for words in _SCHEMA_RACE)
+
+
+@contextlib.contextmanager
+def storage_lock(storage: RDBStorage, name: str) -> Iterator[None]:
+    """An exclusive lock named ``name`` that every process using ``storage`` sees, held for the ``with`` block.
+
+    What workers do together that Optuna does not make atomic (queueing trials: :meth:`optuna.Study.enqueue_trial`
+    checks for duplicates, then adds, in two steps) is done under it. SQLite: an ``fcntl`` lock on
+    ``<database>.lock`` beside the file (not on the database itself, whose POSIX locks SQLite holds);
+    PostgreSQL: a session advisory lock; MySQL: ``GET_LOCK``. An in-memory SQLite database is one process's,
+    and needs none; other databases get none.
+
+    >>> with storage_lock(storage, "queue:my-study"):  # doctest: +SKIP
+    ...     study.enqueue_trial({"encoder_ratio": 2, "decoder_ratio": 1}, skip_if_exists=True)
+    """
+    dialect = storage.engine.dialect.name
+    if dialect == "sqlite":
+        database = storage.engine.url.database
+        if not database or database == ":memory:":
+            yield
+            return
+        with open(f"{database}.lock", "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            yield  # (closing the file releases the lock)
+        return
+    key = int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big", signed=True)
+    if dialect == "postgresql":
+        take, give = "SELECT pg_advisory_lock(:key)", "SELECT pg_advisory_unlock(:key)"
+    elif dialect in ("mysql", "mariadb"):
+        take, give, key = "SELECT GET_LOCK(:key, -1)", "SELECT RELEASE_LOCK(:key)", f"fadnet-{key}"  # type: ignore[assignment]
+    else:  # a database without named locks: one worker at a time is the user's to ensure
+        yield
+        return
+    with storage.engine.connect() as connection:
+        connection.execute(sqlalchemy.text(take), {"key": key})
         try:
-            return RDBStorage(url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
-                              heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=max_retry))
-        except ImportError as exc:
-            raise UsageError(f"--storage: {url}: the database driver is missing ({exc}); "
-                              "for PostgreSQL: pip install -e .[distributed]") from None
-        except Exception as exc:  # sqlalchemy's connection errors are many classes
-            raise UsageError(f"--storage: cannot open {url}: {str(exc).splitlines()[0]}") from None
+            yield
+        finally:
+            connection.execute(sqlalchemy.text(give), {"key": key})
+            connection.commit()
 
 
 def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samplers.BaseSampler:
@@ -102,7 +170,9 @@ def make_sampler(name: str, seed: int | None, space: SearchSpace) -> optuna.samp
         grid: dict[str, list] = {key: list(domain.values()) for key, domain in space.params.items()}
         if space.precisions:
             grid["precision"] = list(space.precisions)
-        return optuna.samplers.GridSampler(grid, seed=seed)
+        # one order for every worker, whatever its --seed: GridSampler gives trial #k the k-th point of its
+        # shuffled grid, so workers with orders of their own would score some points twice and skip others
+        return optuna.samplers.GridSampler(grid, seed=0)
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=8)
     raise UsageError(f"--sampler: {name!r} is not one of {', '.join(SAMPLERS)}")
@@ -280,11 +350,11 @@ def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeou
     def remaining() -> float | None:
         return None if deadline is None else max(0.0, deadline - time.monotonic())
 
-    stop_at = MaxTrialsCallback(n_trials, states=FINISHED)
+    stop_at = MaxTrialsCallback(n_trials, states=TAKEN)  # (after this worker's trial: others' running ones count)
     interval = objective.poll_s
     first = True
     while True:
-        left = n_trials - _count(study, FINISHED)
+        left = n_trials - _count(study, TAKEN)  # (this worker runs none here: the RUNNING are other workers')
         waiting = _count(study, (TrialState.WAITING,))
         if left > 0 or waiting:
             if remaining() == 0.0:

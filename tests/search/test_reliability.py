@@ -91,7 +91,7 @@ def test_names_never_climb_out_of_the_output_folder(tmp_path):
                                                 "-o", str(work / "out"), "--names", names])
         assert code in (0, 2)
     written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
-    outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "tiny.yaml")}
+    outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "s.db.lock", "tiny.yaml")}
     assert not outside, outside
     assert (work / "out" / "x-t.yaml").is_file() and (work / "out" / "abs-evil-t.yaml").is_file()
 

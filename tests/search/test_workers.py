@@ -1,0 +1,116 @@
+"""Workers that start together on one storage: the schema created once, each candidate scored once (issue 28)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import subprocess
+import sys
+import uuid
+
+import optuna
+import pytest
+
+from fadnet_nas.search.study import make_sampler
+from fadnet_nas.spec import load_space
+
+from ..helpers import ROOT, postgres_url_or_skip
+from .test_search import BUDGET_MS, _space
+
+ROUNDS, WORKERS = 4, 3
+
+
+def _open_together(urls: list[str], barrier, results) -> None:
+    """One worker: for each URL, wait for the others, then open the storage at the same moment as they do."""
+    from fadnet_nas.search.study import make_storage
+
+    for url in urls:
+        barrier.wait(timeout=120)
+        try:
+            make_storage(url)
+            results.put("ok")
+        except BaseException as exc:
+            results.put(f"{type(exc).__name__}: {exc}")
+
+
+def _all_open(urls: list[str]) -> list[str]:
+    """What each of WORKERS processes got from opening each of ``urls`` together (``"ok"`` or the error)."""
+    context = multiprocessing.get_context("spawn")
+    barrier, results = context.Barrier(WORKERS), context.Queue()
+    workers = [context.Process(target=_open_together, args=(urls, barrier, results)) for _ in range(WORKERS)]
+    for worker in workers:
+        worker.start()
+    outcomes = [results.get(timeout=300) for _ in range(WORKERS * len(urls))]
+    for worker in workers:
+        worker.join(timeout=60)
+    return outcomes
+
+
+def test_processes_opening_a_new_sqlite_file_together_all_open_it(tmp_path):
+    # before the retry, about one round in two gave "(sqlite3.OperationalError) table ... already exists"
+    outcomes = _all_open([f"sqlite:///{tmp_path / f'fresh{i}.db'}" for i in range(ROUNDS)])
+    assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
+
+
+def test_processes_opening_a_new_postgresql_schema_together_all_open_it():
+    import sqlalchemy
+
+    url = postgres_url_or_skip()
+    engine = sqlalchemy.create_engine(url, isolation_level="AUTOCOMMIT")
+    schemas = [f"fadnet_fresh_{uuid.uuid4().hex[:8]}" for _ in range(ROUNDS)]
+    with engine.connect() as connection:
+        for schema in schemas:
+            connection.execute(sqlalchemy.text(f"CREATE SCHEMA {schema}"))
+    try:  # an empty schema first on the search path: the storage creates Optuna's tables there, as in a new database
+        separator = "&" if "?" in url else "?"
+        outcomes = _all_open([f"{url}{separator}options=-csearch_path%3D{schema}" for schema in schemas])
+    finally:
+        with engine.connect() as connection:
+            for schema in schemas:
+                connection.execute(sqlalchemy.text(f"DROP SCHEMA {schema} CASCADE"))
+    # before the retry, nearly every round gave "(psycopg2.errors.UniqueViolation) duplicate key value violates
+    # unique constraint "pg_type_typname_nsp_index""
+    assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
+
+
+def test_two_searches_started_together_on_a_fresh_sqlite_file_both_finish_and_score_each_candidate_once(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'fresh.db'}"
+    args = [sys.executable, "-m", "fadnet_nas.search", "--quick", "--budget-ms", str(BUDGET_MS), "--device", "agx",
+            "--space", str(_space(tmp_path)), "--storage", storage, "--out", str(tmp_path / "studies"), "--no-progress",
+            "--study-name", "together"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    workers = [subprocess.Popen([*args, "--seed", str(seed)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True) for seed in (1, 2)]
+    outputs = []
+    try:
+        for worker in workers:
+            outputs.append(worker.communicate(timeout=600)[0])
+    finally:
+        for worker in workers:
+            if worker.poll() is None:
+                worker.kill()
+    assert [w.returncode for w in workers] == [0, 0], "\n----\n".join(o[-3000:] for o in outputs)
+    trials = optuna.load_study(study_name="together", storage=storage).get_trials(deepcopy=False)
+    pairs = [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials]
+    # the three pairs that can meet the budget, each once, all scored ((2, 2) at 47.7 ms cannot)
+    assert sorted(pairs) == [(1, 1), (1, 2), (2, 1)], pairs
+    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    assert len({t.user_attrs["content_hash"] for t in trials}) == 3
+
+
+@pytest.mark.parametrize("seeds", [(0, 1), (3, 7)])
+def test_the_grid_is_visited_in_one_order_whatever_each_workers_seed(tmp_path, seeds):
+    """GridSampler gives trial #k the k-th point of its shuffled grid: workers with orders of their own would score
+    some points twice and others never."""
+    space = load_space(_space(tmp_path, encoder=(1, 2, 3), decoder=(1, 2, 3)))
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    drawn = []
+
+    def objective(trial: optuna.Trial) -> tuple[float, float]:
+        drawn.append((trial.suggest_int("encoder_ratio", 1, 3), trial.suggest_int("decoder_ratio", 1, 3)))
+        return 1.0, 1.0
+
+    for number in range(9):  # the workers take turns at the study's trials
+        study.sampler = make_sampler("grid", seeds[number % 2], space)
+        study.optimize(objective, n_trials=1)
+    assert len(set(drawn)) == 9, drawn
