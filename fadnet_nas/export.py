@@ -1,4 +1,4 @@
-"""``python -m fadnet_nas.export``: re-export a study's best.yaml, Pareto variants and plot.
+"""``python -m fadnet_nas.export``: re-export a study's best.yaml, Pareto variants and plot into ``<out>/<study>/``.
 
     python -m fadnet_nas.export --study-name NAME --tiers 25,40,66
     python -m fadnet_nas.export --storage sqlite:///studies/fadnet.db --study-name NAME --names my-agx -o exports
@@ -24,8 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.export", __doc__.split("\n\n")[0])
     p.add_argument("--storage", default=DEFAULT_STORAGE, help="Optuna storage URL")
     p.add_argument("--study-name", required=True, help="the study to export")
-    cli.add_common_arguments(p, out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
-                             json_output=True)
+    cli.add_common_arguments(p, out="folder of the studies' exports: the study's go to <out>/<study>/ (best.yaml, the "
+                                    "named variants, pareto.png), and <out>/best.yaml and variants.json become copies "
+                                    "of them", out_default="studies", json_output=True)
     cli.add_export_arguments(p)
     return p
 

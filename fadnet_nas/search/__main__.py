@@ -38,7 +38,7 @@ from .accuracy import (
     supernet_accuracy,
     supernet_pairs,
 )
-from .export import export_report, export_study
+from .export import export_report, export_study, study_folder
 from .objective import SearchObjective
 from .proxy import ProxyConfig, constant_epe
 from .study import (
@@ -64,12 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.search",
                    "Latency-constrained search over FADNet++ specs: minimises (EPE, latency_ms) with an Optuna\n"
                    "study, latency <= --budget-ms as a constraint, then exports best.yaml, the Pareto front as\n"
-                   "named specs and pareto.png. View it live: optuna-dashboard sqlite:///studies/fadnet.db")
+                   "named specs and pareto.png into <out>/<study>/. View it live: optuna-dashboard "
+                   "sqlite:///studies/fadnet.db")
     p.add_argument("--budget-ms", type=cli.finite_positive_float, required=True, help="latency budget in milliseconds (batch 1)")
     cli.add_common_arguments(p, size=(576, 960), size_help="the resolution latency is priced at (padded to multiples of 64)",
                              device="auto", profiles=True,
                              device_help="where latency comes from (a local device: measured here; a profile: predicted)",
-                             out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
+                             out="folder of the studies' exports: <out>/<study>/ holds best.yaml, the named variants "
+                                 "and pareto.png; <out>/best.yaml and variants.json are the latest's", out_default="studies",
                              progress=True, json_output=True)
     cli.add_export_arguments(p)
     cli.add_runtime_arguments(p, "candidates run: their latency is that backend's (a --device profile must have been "
@@ -194,6 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tag += f"-{args.backend}-{'+'.join(space.precisions or (args.precision,))}"
     name = args.study_name or safe_name(f"{space.name}-{short}-{args.budget_ms:g}ms-{resolution}{tag}"
                                         + ("-quick" if args.quick else ""))
+    study_folder(args.out, name)  # where the export goes: refused now, not after the trials, if it cannot be
     settings = SearchSettings(args.budget_ms, label, resolution, space.name, accuracy.settings(), args.prune_factor)
     if not math.isfinite(constant):
         raise UsageError(f"--proxy-data {args.proxy_data}: a constant guess scores EPE {constant} on its validation "

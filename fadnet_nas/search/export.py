@@ -1,5 +1,9 @@
 """Export a finished study: ``best.yaml``, the feasible Pareto front as named specs, a manifest, a plot.
 
+Each study exports into a folder of its own, ``<out>/<study name>/`` (:func:`study_folder`): the
+study's name carries its space, device, budget, resolution and scoring, so two searches with other
+budgets or devices sharing one ``--out`` never overwrite each other's files. In that folder:
+
 - ``best.yaml`` — the most accurate feasible spec: a normal spec file (``train --spec`` takes it).
 - ``<prefix>-t.yaml, -s, -m, -++`` — four points of the feasible front spread evenly in latency,
   fastest to most accurate (fewer if the front is smaller: the fastest is always ``-t``, the most
@@ -11,6 +15,13 @@
   to its folder; other commands read it.
 - ``pareto.png`` — the Pareto plot with the budget, the constant guess and the variants' names
   (:mod:`.plot`).
+
+Beside the study folders, ``<out>/best.yaml``, ``<out>/best.pth`` and ``<out>/variants.json`` are
+copies of the latest export's (:func:`publish_latest`): the manifest's paths are rewritten to lead
+into the study's folder, so ``train --front <out>`` trains the latest study's front and
+``train --front <out>/<study name>`` a chosen one. They are replaced under an exclusive ``fcntl``
+lock on ``<out>/.latest.lock``, each file atomically, so exports finishing together leave one
+study's three files, never a mixture.
 
 Each spec file starts with YAML comments naming the study, trial, EPE, latency and device
 (spec files reject unknown keys, so provenance stays in comments and the files stay loadable).
@@ -26,8 +37,13 @@ both attributes from trials it no longer exports, so only the latest export's na
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
-from collections.abc import Callable, Mapping, Sequence
+import os
+import shutil
+import stat
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,15 +52,19 @@ import torch
 from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
-from ..errors import NoFeasibleCandidate
-from ..files import atomic_save, atomic_write_text
-from ..files.names import inside
+from ..errors import NoFeasibleCandidate, OutputError, UsageError
+from ..files import atomic_open, atomic_save, atomic_write_text
+from ..files.names import inside, safe_name
 from ..spec import Spec, dumps_spec, spec_from_dict
 from .optuna_compat import set_finished_trial_user_attr
 from .plot import plot_front
 
 DEFAULT_SUFFIXES = ("t", "s", "m", "++")
 MANIFEST_NAME = "variants.json"
+#: what ``<out>`` holds of the latest export, copied from its study's folder
+LATEST_NAMES = ("best.yaml", "best.pth", MANIFEST_NAME)
+#: folders of ``<out>`` that are not a study's (the search keeps its trained supernets there)
+RESERVED_FOLDERS = ("supernets",)
 
 #: Weights for an exported spec: called with the spec as exported (its exported name), returns a state dict.
 WeightsFn = Callable[[Spec], Mapping[str, torch.Tensor]]
@@ -68,6 +88,8 @@ class ExportResult:
     manifest: Path | None = None
     front: list[FrozenTrial] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    folder: Path | None = None  # the study's own folder, which holds every file above
+    latest: list[Path] = field(default_factory=list)  # the copies in the out folder (best.yaml, variants.json ...)
 
     def lines(self) -> list[str]:
         """What a command prints about the export: the front, then every file written."""
@@ -78,6 +100,9 @@ class ExportResult:
             if entry.weights:
                 out.append(f"wrote {entry.weights}  (weights of {entry.name})")
         out.extend(f"wrote {path}" for path in (self.plot, self.manifest) if path)
+        if self.latest:
+            out.append(f"wrote {', '.join(map(str, self.latest))}  (copies of this study's, the latest export in "
+                       f"{self.latest[0].parent})")
         return out
 
     def to_dict(self) -> dict:
@@ -90,7 +115,8 @@ class ExportResult:
                 "front": [point(t) for t in self.front],
                 "variants": [{"name": v.name, "path": str(v.path), "weights": _text(v.weights), **point(v.trial)}
                              for v in self.variants],
-                "plot": _text(self.plot), "manifest": _text(self.manifest), "warnings": list(self.warnings)}
+                "plot": _text(self.plot), "manifest": _text(self.manifest), "warnings": list(self.warnings),
+                "folder": _text(self.folder), "latest": [str(path) for path in self.latest]}
 
 
 def _text(path: Path | None) -> str | None:
@@ -242,10 +268,30 @@ def name_trials(study: optuna.Study, variants: Sequence[ExportedSpec], storage: 
         set_finished_trial_user_attr(storage, study, number, "variant_file", ", ".join(str(e.path.resolve()) for e in entries))
 
 
+def study_folder(out: str | Path, study_name: str) -> Path:
+    """``<out>/<study name>/``, where a study's export goes (its name made a safe file name).
+
+    Refuses (one line) a name that would be the search's supernet folder, and a path that stands there
+    and is not a folder, so that a search can check it before it runs any trial.
+
+    >>> study_folder("studies", "fadnet++-agx-66ms-576x960")
+    PosixPath('studies/fadnet++-agx-66ms-576x960')
+    """
+    name = safe_name(study_name, "--study-name")
+    if name in RESERVED_FOLDERS:
+        raise UsageError(f"--study-name: {study_name!r}: the study's export folder would be {Path(out) / name}, "
+                         "where the search keeps its supernets; pick another name")
+    folder = inside(out, name)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--study-name: {study_name!r}: the study's export folder {folder} exists and is not a folder")
+    return folder
+
+
 def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,
                  plot: bool = True, *, storage: BaseStorage | None = None, weights: WeightsFn | None = None,
                  weights_source: str | None = None) -> ExportResult:
-    """Write best.yaml, the named front, variants.json and the plot under ``out``; raises if nothing is feasible.
+    """Write best.yaml, the named front, variants.json and the plot under ``<out>/<study name>/``, then copy
+    best.yaml, best.pth and variants.json into ``out`` (:func:`publish_latest`); raises if nothing is feasible.
 
     ``storage``: the storage ``study`` was opened with; given, each exported trial is named in it
     (user attributes ``variant``, ``variant_file``), which optuna-dashboard shows. ``weights``:
@@ -254,11 +300,17 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
 
     >>> export_study(study, "exports", "agx-66ms", storage=storage)  # doctest: +SKIP
     """
-    out = Path(out)
+    root = Path(out)
+    folder = study_folder(root, study.study_name)
     front = pareto_front(study)
     if not front:
         raise NoFeasibleCandidate(f"{fastest_message(study)}; no best.yaml written")
-    result = ExportResult(best=None, front=front)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{folder}: cannot create the study's export folder ({exc.strerror or exc})") from None
+    out = folder
+    result = ExportResult(best=None, front=front, folder=folder)
     best = min(front, key=lambda t: (t.values[0], t.values[1]))
     result.best = _export_one(study, out, "best", f"{prefix}-best", best, "Most accurate feasible spec",
                               weights, weights_source)
@@ -271,7 +323,65 @@ def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Seque
     manifest = variants_manifest(study, result, result.manifest.parent)
     atomic_write_text(result.manifest, json.dumps(manifest, indent=2) + "\n")
     name_trials(study, result.variants, storage)
+    result.latest = publish_latest(root, folder)
     return result
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """An exclusive ``fcntl`` lock on ``path`` (created if missing), held for the ``with`` block."""
+    try:
+        handle = open(path, "a")
+    except OSError as exc:
+        raise OutputError(f"{path.parent}: cannot create the lock {path.name} ({exc.strerror or exc})") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+    finally:
+        handle.close()  # (closing releases the lock)
+
+
+def _copy(source: Path, target: Path) -> None:
+    with open(source, "rb") as src, atomic_open(target, "wb") as dst:
+        shutil.copyfileobj(src, dst, 1 << 20)
+
+
+def latest_manifest(manifest: Mapping, folder_name: str) -> dict:
+    """A study's ``variants.json`` as read from the folder above it: each path prefixed with the study's folder."""
+    def moved(entry: Mapping | None) -> dict | None:
+        if entry is None:
+            return None
+        return {**entry, **{key: f"{folder_name}/{entry[key]}" for key in ("spec", "weights") if entry.get(key)}}
+
+    return {**manifest, "folder": folder_name, "best": moved(manifest.get("best")),
+            "variants": [moved(v) for v in manifest.get("variants", [])]}
+
+
+def publish_latest(out: str | Path, folder: Path) -> list[Path]:
+    """Make ``<out>/best.yaml``, ``best.pth`` and ``variants.json`` the copies of ``folder``'s (a study's export).
+
+    Under an exclusive lock on ``<out>/.latest.lock``, so that of several exports finishing together the
+    last to take it leaves all three of its files; each is replaced atomically. A ``best.pth`` in ``out``
+    that the study has none of (an export without weights) is removed, so it never sits beside another
+    study's ``best.yaml``. Returns the paths written.
+    """
+    out = Path(out)
+    manifest = json.loads((folder / MANIFEST_NAME).read_text(encoding="utf-8"))
+    written = []
+    with _locked(out / ".latest.lock"):
+        for name in LATEST_NAMES:
+            source, target = folder / name, inside(out, name)
+            if name == MANIFEST_NAME:
+                atomic_write_text(target, json.dumps(latest_manifest(manifest, folder.name), indent=2) + "\n")
+            elif source.is_file():
+                _copy(source, target)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    if stat.S_ISREG(os.lstat(target).st_mode):
+                        os.unlink(target)
+                continue
+            written.append(target)
+    return written
 
 
 def proxy_check(study: optuna.Study) -> str | None:

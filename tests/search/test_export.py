@@ -95,7 +95,7 @@ def test_export_plots_the_exported_names(tmp_path, monkeypatch):
     monkeypatch.setattr(plot_module, "pareto_axes", spy)
     result = export_study(_study(proxy_constant_epe=9.0), tmp_path, "agx-46ms")
     assert drawn == [["agx-46ms-++", "agx-46ms-m", "agx-46ms-t"]]
-    assert result.plot == tmp_path / "pareto.png" and result.plot.stat().st_size > 1000
+    assert result.plot == tmp_path / "s" / "pareto.png" and result.plot.stat().st_size > 1000
 
 
 # ---- the names in the study --------------------------------------------------------------------------
@@ -109,7 +109,7 @@ def test_exported_trials_carry_their_names_and_a_reexport_replaces_them(tmp_path
     expected = {0: "agx-46ms-t", 1: "agx-46ms-m", 3: "agx-46ms-++"}
     for reader in (study, optuna.load_study(study_name="s", storage=url)):
         assert {t.number: t.user_attrs.get("variant") for t in reader.trials if "variant" in t.user_attrs} == expected
-        assert reader.trials[0].user_attrs["variant_file"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
+        assert reader.trials[0].user_attrs["variant_file"] == str((tmp_path / "out" / "s" / "agx-46ms-t.yaml").resolve())
         assert reader.user_attrs["exported_variants"] == {"agx-46ms-t": 0, "agx-46ms-m": 1, "agx-46ms-++": 3}
 
     # tier 40 picks trial 0, tier 46 trial 3: trial 1 is no longer exported
@@ -160,7 +160,8 @@ def test_weights_are_written_beside_each_spec_and_load_into_its_model(tmp_path):
 
     result = export_study(_study(), tmp_path, "agx-46ms", plot=False, weights=weights, weights_source="supernet abc123")
     assert asked == ["agx-46ms-best", "agx-46ms-t", "agx-46ms-m", "agx-46ms-++"]
-    assert result.best.weights == tmp_path / "best.pth"
+    folder = tmp_path / "s"
+    assert result.best.weights == folder / "best.pth"
     assert [v.weights.name for v in result.variants] == ["agx-46ms-t.pth", "agx-46ms-m.pth", "agx-46ms-++.pth"]
     for entry in [result.best, *result.variants]:
         spec = fadnet_nas.load_spec(entry.path)
@@ -169,15 +170,15 @@ def test_weights_are_written_beside_each_spec_and_load_into_its_model(tmp_path):
         assert payload["source"] == "supernet abc123" and payload["spec"] == spec.to_dict()
         fadnet_nas.load_checkpoint(fadnet_nas.build_model(spec), entry.weights)  # raises on any mismatch
     text = "\n".join(result.lines())
-    assert f"wrote {tmp_path / 'best.pth'}" in text and f"wrote {tmp_path / 'agx-46ms-t.pth'}" in text
+    assert f"wrote {folder / 'best.pth'}" in text and f"wrote {folder / 'agx-46ms-t.pth'}" in text
     data = result.to_dict()
-    assert data["best_weights"] == str(tmp_path / "best.pth")
+    assert data["best_weights"] == str(folder / "best.pth")
     assert [v["weights"] for v in data["variants"]] == [str(v.weights) for v in result.variants]
 
 
 def test_no_weights_means_no_pth_files(tmp_path):
     result = export_study(_study(), tmp_path, "x", plot=False)
-    assert not list(tmp_path.glob("*.pth")) and result.best.weights is None
+    assert not list(tmp_path.rglob("*.pth")) and result.best.weights is None
     assert result.to_dict()["best_weights"] is None and all(v["weights"] is None for v in result.to_dict()["variants"])
 
 
@@ -186,7 +187,7 @@ def test_no_weights_means_no_pth_files(tmp_path):
 def test_the_manifest_lists_best_and_variants_relative_to_its_folder(tmp_path):
     out = tmp_path / "exports"
     result = export_study(_study(), out, "agx-46ms", weights=lambda spec: {"w": torch.zeros(1)}, weights_source="t")
-    assert result.manifest == out / "variants.json"
+    assert result.manifest == out / "s" / "variants.json"
     manifest = json.loads(result.manifest.read_text())
     assert manifest == {
         "study": "s", "storage_hint": None,
@@ -198,13 +199,13 @@ def test_the_manifest_lists_best_and_variants_relative_to_its_folder(tmp_path):
             for s, n, epe, ms, e, d in [("t", 0, 5.0, 39.3, 1, 1), ("m", 1, 4.0, 43.5, 2, 1), ("++", 3, 3.5, 45.0, 1, 2)]],
     }
     for entry in [manifest["best"], *manifest["variants"]]:  # every file it names is there, beside it
-        assert (out / entry["spec"]).is_file() and (out / entry["weights"]).is_file()
+        assert (out / "s" / entry["spec"]).is_file() and (out / "s" / entry["weights"]).is_file()
     assert f"wrote {result.manifest}" in result.lines() and result.to_dict()["manifest"] == str(result.manifest)
 
 
 def test_the_manifest_says_null_without_weights(tmp_path):
     export_study(_study(), tmp_path, "x", plot=False)
-    manifest = json.loads((tmp_path / "variants.json").read_text())
+    manifest = json.loads((tmp_path / "s" / "variants.json").read_text())
     assert manifest["best"]["weights"] is None and all(v["weights"] is None for v in manifest["variants"])
 
 
@@ -212,4 +213,65 @@ def test_nothing_feasible_writes_no_manifest(tmp_path):
     study = optuna.create_study(directions=["minimize", "minimize"])
     with pytest.raises(NoFeasibleCandidate):
         export_study(study, tmp_path, "x")
-    assert not (tmp_path / "variants.json").exists()
+    assert not list(tmp_path.rglob("variants.json")) and not list(tmp_path.iterdir())
+
+
+# ---- studies sharing one out folder ---------------------------------------------------------------
+
+def _named(name: str, budget_ms: float) -> optuna.Study:
+    study = _study()
+    study.study_name = name  # (an in-memory study's name; a stored one has it from create_study)
+    study.set_user_attr("settings", {"budget_ms": budget_ms, "device": "agx", "proxy": {"steps": 1}})
+    return study
+
+
+def test_two_studies_in_one_out_folder_keep_their_own_files_and_the_latest_is_copied_beside_them(tmp_path):
+    from fadnet_nas.training.front import load_front
+
+    first = export_study(_named("tiny-agx-46ms", 46), tmp_path, "agx-46ms", weights=lambda spec: {"w": torch.zeros(1)})
+    kept = {path: path.read_bytes() for path in (tmp_path / "tiny-agx-46ms").iterdir()}
+    second = export_study(_named("tiny-agx-44ms", 44), tmp_path, "agx-44ms", tiers=[40],
+                          weights=lambda spec: {"w": torch.ones(1)})
+    assert first.folder == tmp_path / "tiny-agx-46ms" and second.folder == tmp_path / "tiny-agx-44ms"
+    assert {path: path.read_bytes() for path in first.folder.iterdir()} == kept  # untouched by the second export
+    assert {"best.yaml", "best.pth", "variants.json", "pareto.png"} <= {p.name for p in second.folder.iterdir()}
+    # beside the folders: the latest export's best.yaml, best.pth and variants.json, nothing else of theirs
+    assert second.latest == [tmp_path / "best.yaml", tmp_path / "best.pth", tmp_path / "variants.json"]
+    assert (tmp_path / "best.yaml").read_bytes() == (second.folder / "best.yaml").read_bytes()
+    assert torch.load(tmp_path / "best.pth", weights_only=True)["state_dict"]["w"].item() == 1.0
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == [
+        "best.pth", "best.yaml", "tiny-agx-44ms", "tiny-agx-46ms", "variants.json"]
+    manifest = json.loads((tmp_path / "variants.json").read_text())
+    assert manifest["study"] == "tiny-agx-44ms" and manifest["folder"] == "tiny-agx-44ms"
+    assert manifest["best"]["spec"] == "tiny-agx-44ms/best.yaml" and manifest["variants"][0]["spec"] == "tiny-agx-44ms/agx-44ms-40ms.yaml"
+    # train --front <out> trains the latest study's front, train --front <out>/<study> the one chosen
+    latest, chosen = load_front(tmp_path), load_front(first.folder)
+    assert latest.study == "tiny-agx-44ms" and all(v.spec_path.parent == second.folder for v in latest.variants)
+    assert chosen.study == "tiny-agx-46ms" and [v.name for v in chosen.variants] == ["agx-46ms-t", "agx-46ms-m", "agx-46ms-++"]
+    assert f"wrote {tmp_path / 'best.yaml'}, {tmp_path / 'best.pth'}, {tmp_path / 'variants.json'}" in "\n".join(second.lines())
+
+
+def test_an_export_without_weights_removes_the_latest_best_pth_of_another_study(tmp_path):
+    export_study(_named("a", 46), tmp_path, "a", plot=False, weights=lambda spec: {"w": torch.zeros(1)})
+    assert (tmp_path / "best.pth").is_file()
+    result = export_study(_named("b", 46), tmp_path, "b", plot=False)
+    assert not (tmp_path / "best.pth").exists() and (tmp_path / "a" / "best.pth").is_file()
+    assert result.latest == [tmp_path / "best.yaml", tmp_path / "variants.json"]
+
+
+def test_a_study_folder_that_cannot_be_is_one_line(tmp_path):
+    from fadnet_nas.errors import UsageError
+    from fadnet_nas.search.export import study_folder
+
+    assert study_folder(tmp_path, "tiny agx/46ms") == tmp_path / "tiny-agx-46ms"
+    assert study_folder(tmp_path, "../../evil") == tmp_path / "evil"  # a name never climbs out of the out folder
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "linked").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(UsageError, match="would be written outside"):  # nor does a link standing at its name
+        study_folder(tmp_path / "out", "linked")
+    with pytest.raises(UsageError, match="where the search keeps its supernets"):
+        study_folder(tmp_path, "supernets")
+    (tmp_path / "taken").write_text("")
+    with pytest.raises(UsageError, match=r"^--study-name: 'taken': the study's export folder .* exists and is not a folder$"):
+        export_study(_named("taken", 46), tmp_path, "x", plot=False)

@@ -93,7 +93,7 @@ def test_names_never_climb_out_of_the_output_folder(tmp_path):
     written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
     outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "s.db.lock", "tiny.yaml")}
     assert not outside, outside
-    assert (work / "out" / "x-t.yaml").is_file() and (work / "out" / "abs-evil-t.yaml").is_file()
+    assert (work / "out" / "s" / "x-t.yaml").is_file() and (work / "out" / "s" / "abs-evil-t.yaml").is_file()
 
 
 def test_exporting_an_unknown_study_creates_nothing(tmp_path, capsys):

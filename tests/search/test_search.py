@@ -59,10 +59,11 @@ def quick_study(tmp_path_factory):
 def test_quick_search_writes_study_best_variants_and_plot(quick_study):
     tmp_path, code = quick_study
     assert code == 0
-    out = tmp_path / "studies"
+    out = tmp_path / "studies" / "s"  # the study's own folder
     best = fadnet_nas.load_spec(out / "best.yaml")
     assert "trial #" in (out / "best.yaml").read_text().splitlines()[0]
     assert (out / "pareto.png").stat().st_size > 1000
+    assert (out.parent / "best.yaml").read_bytes() == (out / "best.yaml").read_bytes()  # the latest study's, beside it
     variants = sorted(out.glob("agx-46ms-*.yaml"))
     assert variants and all(fadnet_nas.load_spec(v) for v in variants)
     study = _study(tmp_path)
@@ -97,7 +98,7 @@ def test_reexport_with_tiers(quick_study, tmp_path):
     code = fadnet_nas.cli.run(export_main, ["--storage", f"sqlite:///{study_dir / 'fadnet.db'}", "--study-name", "s",
                                             "--out", str(tmp_path), "--tiers", "40,45", "--names", "tier"])
     assert code == 0
-    assert fadnet_nas.load_spec(tmp_path / "tier-40ms.yaml").encoder_ratio == 1
+    assert fadnet_nas.load_spec(tmp_path / "s" / "tier-40ms.yaml").encoder_ratio == 1
     assert (tmp_path / "best.yaml").is_file()
 
 

@@ -96,6 +96,10 @@ def test_two_searches_started_together_on_a_fresh_sqlite_file_both_finish_and_sc
     assert sorted(pairs) == [(1, 1), (1, 2), (2, 1)], pairs
     assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
     assert len({t.user_attrs["content_hash"] for t in trials}) == 3
+    # both exported into the study's folder; the copies beside it are one whole export
+    folder = tmp_path / "studies" / "together"
+    assert (folder / "best.yaml").read_bytes() == (tmp_path / "studies" / "best.yaml").read_bytes()
+    assert (folder / "best.pth").read_bytes() == (tmp_path / "studies" / "best.pth").read_bytes()
 
 
 @pytest.mark.parametrize("seeds", [(0, 1), (3, 7)])
