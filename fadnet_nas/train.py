@@ -10,7 +10,8 @@ Examples::
     python -m fadnet_nas.train --spec studies/best.yaml --data sceneflow:/data/sceneflow --height 384 --width 768
     python -m fadnet_nas.train --spec fadnet-t -o runs/t --resume          # continue a stopped run
     python -m fadnet_nas.train --spec studies/best.yaml --init studies/best.pth   # start from trained weights
-    python -m fadnet_nas.train --front studies/ --data sceneflow:/data/sceneflow  # every exported variant
+    python -m fadnet_nas.train --front studies/ --data sceneflow:/data/sceneflow  # the latest search's variants
+    python -m fadnet_nas.train --front studies/NAME --data sceneflow:/data/sceneflow  # those of study NAME
     torchrun --nproc_per_node 2 -m fadnet_nas.train --spec fadnet-t --steps 20   # DDP
 """
 
@@ -60,9 +61,10 @@ def build_parser() -> argparse.ArgumentParser:
     cli.add_spec_argument(what)
     what.add_argument("--front", metavar="FOLDER", default=None,
                       help="instead of --spec: train every variant of FOLDER/variants.json (written by the search's "
-                           "export) with these options, in order, each into <out>/<variant name>/ and from its listed "
-                           "weights (as --init) where it has any; rerun to continue: finished variants are skipped, "
-                           "stopped ones resumed. Ends with a table of search and trained EPE")
+                           "export: studies/NAME for study NAME, studies/ for the latest search) with these options, "
+                           "in order, each into <out>/<variant name>/ and from its listed weights (as --init) where it "
+                           "has any; rerun to continue: finished variants are skipped, stopped ones resumed. Ends with a "
+                           "table of search and trained EPE")
     cli.add_common_arguments(p, size=(None, None),
                              size_help="the training crop, multiples of 64; default 128x256 on synthetic data, else 384x768",
                              device="auto", device_help="where to train (under torchrun, auto is the process's local GPU)",
