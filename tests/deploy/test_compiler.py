@@ -9,7 +9,6 @@ import sys
 
 import pytest
 
-from fadnet_nas import cli, info
 from fadnet_nas.deploy.runtime import check_runtime, compiler_problem
 from fadnet_nas.errors import UsageError
 
@@ -44,18 +43,21 @@ def test_the_compiler_that_is_here_passes():
     assert check_runtime("compiled", "fp32", "cpu").backend == "compiled"
 
 
-def test_a_command_says_it_in_one_line(monkeypatch, capsys):
-    monkeypatch.setenv("CXX", "/nonexistent")
-    assert cli.run(info.main, INFO) == 2
-    out, err = capsys.readouterr()
-    assert out == "" and err.count("\n") == 1
-    assert err.startswith("error: --backend compiled: torch.compile builds C++ and needs a C++ compiler, but "
-                          "CXX=/nonexistent is not found; install g++ or set CXX")
-
-
-def test_as_a_user_runs_it(tmp_path):
-    env = {**os.environ, "CXX": "/bin/false", "PYTHONPATH": str(ROOT)}
+@pytest.mark.parametrize("env, problem", [
+    ({"CXX": "/nonexistent"}, "CXX=/nonexistent is not found; install g++ or set CXX"),
+    ({"CXX": "/bin/false"}, "CXX=/bin/false does not compile C++"),
+    ({"CXX": "", "PATH": "{empty}"}, "g++ (the default; set CXX to choose another) is not found on PATH"),
+])
+def test_a_command_says_it_in_one_line(tmp_path, env, problem):
+    """As a user runs it, in a process of its own: the compiler check and the kernel library are looked up once per
+    process, so a missing compiler set in this one would stay behind for the tests after it."""
+    (tmp_path / "empty").mkdir()
+    environment = {**os.environ, "PYTHONPATH": str(ROOT), **{k: v.format(empty=tmp_path / "empty") for k, v in env.items()}}
+    if not environment["CXX"]:
+        del environment["CXX"]
     result = subprocess.run([sys.executable, "-m", "fadnet_nas.info", *INFO], capture_output=True, text=True, cwd=tmp_path,
-                            env=env, timeout=300)
-    assert result.returncode == 2 and result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
-    assert "CXX=/bin/false does not compile C++" in result.stderr and result.stdout == ""
+                            env=environment, timeout=300)
+    assert result.returncode == 2 and result.stdout == "" and "Traceback" not in result.stderr
+    assert result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith("error: --backend compiled: torch.compile builds C++ and needs a C++ compiler, but ")
+    assert problem in result.stderr and "choose --backend eager" in result.stderr

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import os
-import warnings
+import subprocess
+import sys
+import textwrap
 
 import pytest
 import torch
@@ -15,6 +17,8 @@ import fadnet_nas
 from fadnet_nas.deploy import kernels
 from fadnet_nas.deploy.fold import inference_copy
 from fadnet_nas.model.networks import warp_right_to_left
+
+from ..helpers import ROOT
 
 needs_kernel = pytest.mark.skipif(not kernels.kernel_available(), reason="no C++ compiler: the kernels fall back to torch")
 
@@ -134,18 +138,29 @@ def test_without_the_library_the_operators_fall_back_to_torch(monkeypatch):
     assert _relative(warped, warp_right_to_left(pieces[1], torch.ones(1, 1, 9, 20))) < 1e-6
 
 
-def test_a_missing_compiler_is_one_warning_and_the_fallback(monkeypatch, tmp_path):
-    monkeypatch.setenv("CXX", "no-such-compiler-here")
-    monkeypatch.setenv("FADNET_NAS_CACHE", str(tmp_path))
-    with pytest.raises(RuntimeError, match="no C\\+\\+ compiler"):
-        kernels.build()
-    monkeypatch.setattr(kernels, "_TRIED", False)
-    monkeypatch.setattr(kernels, "_LIBRARY", None)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        assert kernels.library() is None and kernels.library() is None
-    assert [str(w.message) for w in caught] == [
-        "thin convolution kernel unavailable, using torch's convolution instead: no C++ compiler (no-such-compiler-here) on PATH"]
+def test_a_missing_compiler_is_one_warning_and_the_fallback(tmp_path):
+    # in a process of its own: the library is looked up once per process, and this one's must stay as it is
+    code = textwrap.dedent("""
+        import warnings
+        from fadnet_nas.deploy import kernels
+        try:
+            kernels.build()
+        except RuntimeError as error:
+            print("build:", error)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            print("library:", kernels.library(), kernels.library())
+        for warning in caught:
+            print("warning:", warning.message)
+    """)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CXX": "no-such-compiler-here", "FADNET_NAS_CACHE": str(tmp_path)}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines() == [
+        "build: no C++ compiler (no-such-compiler-here) on PATH", "library: None None",
+        "warning: thin convolution kernel unavailable, using torch's convolution instead: no C++ compiler "
+        "(no-such-compiler-here) on PATH"]
+    assert not list(tmp_path.iterdir())  # nothing built, nothing cached
 
 
 @needs_kernel
