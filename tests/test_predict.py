@@ -32,14 +32,16 @@ def _pair(tmp_path, height, width):
 
 
 @pytest.mark.parametrize("out, message", [
-    ("/proc/fadnet-disparity.png", "-o/--out /proc: cannot write there"),
+    ("{tmp}/file/d.png", "-o/--out {tmp}/file/d.png: cannot write there"),  # (under a file: not even root can)
     ("{tmp}", "is a folder; give a file name"),
 ])
 def test_an_unwritable_output_fails_before_the_model_runs(setup, out, message):
     tmp_path, args = setup
+    (tmp_path / "file").write_text("")
     result = run_cli("fadnet_nas.predict", *args, str(tmp_path / "l.png"), str(tmp_path / "r.png"),
                      "-o", out.format(tmp=tmp_path))
-    assert result.returncode != 0 and result.stderr.count("\n") == 1 and message in result.stderr, result.stderr
+    assert result.returncode != 0 and result.stderr.count("\n") == 1 and message.format(tmp=tmp_path) in result.stderr, \
+        result.stderr
 
 
 def test_a_pair_too_large_for_memory_is_refused_unless_the_bound_is_lifted(setup):

@@ -8,7 +8,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from ..errors import OutputError, OutputPathError, UsageError
+from ..errors import OutputError, UsageError
 from .atomic import write_target
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9+.-]+")
@@ -68,7 +68,7 @@ def output_file(path: str | os.PathLike[str], option: str = "--out") -> Path:
         raise UsageError(f"{option} {file}: is a folder; give a file name")
     try:
         target = write_target(file)
-    except OutputPathError as exc:
-        raise OutputPathError(f"{option} {exc}") from None
+    except OutputError as exc:  # (OutputPathError too: the same class again, with the option named)
+        raise type(exc)(f"{option} {exc}") from None
     output_folder(target.parent if str(target.parent) else ".", option)
     return file

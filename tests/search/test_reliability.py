@@ -65,14 +65,15 @@ def test_a_budget_that_is_not_a_positive_number_is_refused(tmp_path, capsys, bud
 
 @pytest.mark.parametrize("storage, message", [
     ("sqlite:///", "names no database file"),
-    ("sqlite:////proc/fadnet/x.db", "cannot create the folder of /proc/fadnet/x.db"),
+    ("sqlite:///{tmp}/file/x.db", "cannot create the folder of {tmp}/file/x.db"),  # (under a file: not even root can)
     ("nonsense", "is not a database URL"),
 ])
 def test_bad_storage_urls_are_one_line(tmp_path, capsys, storage, message):
+    (tmp_path / "file").write_text("")
     args = _args(tmp_path)
-    args[args.index("--storage") + 1] = storage
+    args[args.index("--storage") + 1] = storage.format(tmp=tmp_path)
     assert fadnet_nas.cli.run(search_main, args) == 2
-    assert message in _one_error_line(capsys.readouterr().err)
+    assert message.format(tmp=tmp_path) in _one_error_line(capsys.readouterr().err)
 
 
 def test_an_out_that_is_a_file_fails_before_any_trial(tmp_path, capsys):

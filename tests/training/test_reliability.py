@@ -256,7 +256,7 @@ def test_a_spec_name_cannot_climb_out_of_runs(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--out", "FILE"], "--out {tmp}/FILE: exists and is not a folder"),
     (["--data", "synthetic:99999999999999999999"], "synthetic takes no path, only an optional sample count"),
-    (["--out", "/proc/fadnet-run"], "--out /proc/fadnet-run: cannot create the folder"),
+    (["--out", "FILE/run"], "--out {tmp}/FILE/run: cannot create the folder"),  # (under a file: not even root can)
 ])
 def test_bad_outputs_and_data_fail_in_one_line_before_training(tmp_path, args, message):
     (tmp_path / "FILE").write_text("not a folder")
