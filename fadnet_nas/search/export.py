@@ -274,8 +274,8 @@ def study_folder(out: str | Path, study_name: str) -> Path:
     Refuses (one line) a name that would be the search's supernet folder, and a path that stands there
     and is not a folder, so that a search can check it before it runs any trial.
 
-    >>> study_folder("studies", "fadnet++-agx-66ms-576x960")
-    PosixPath('studies/fadnet++-agx-66ms-576x960')
+    >>> study_folder("studies", "ratio-pairs-agx-66ms-576x960")
+    PosixPath('studies/ratio-pairs-agx-66ms-576x960')
     """
     name = safe_name(study_name, "--study-name")
     if name in RESERVED_FOLDERS:
