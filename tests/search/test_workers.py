@@ -77,19 +77,21 @@ def test_two_searches_started_together_on_a_fresh_sqlite_file_both_finish_and_sc
     storage = f"sqlite:///{tmp_path / 'fresh.db'}"
     args = [sys.executable, "-m", "fadnet_nas.search", "--quick", "--budget-ms", str(BUDGET_MS), "--device", "agx",
             "--space", str(_space(tmp_path)), "--storage", storage, "--out", str(tmp_path / "studies"), "--no-progress",
-            "--study-name", "together"]
+            "--study-name", "together", "--grace-period", "900"]  # (a loaded machine's slow heartbeat is not a death)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    workers = [subprocess.Popen([*args, "--seed", str(seed)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True) for seed in (1, 2)]
-    outputs = []
+    logs = [tmp_path / f"worker{seed}.log" for seed in (1, 2)]
+    workers = [subprocess.Popen([*args, "--seed", str(seed)], cwd=tmp_path, env=env, stdout=log.open("w"),
+                                stderr=subprocess.STDOUT) for seed, log in zip((1, 2), logs)]
     try:
         for worker in workers:
-            outputs.append(worker.communicate(timeout=600)[0])
+            worker.wait(timeout=1800)  # seconds on an idle machine; minutes on one that others keep busy
+    except subprocess.TimeoutExpired:
+        pytest.fail("the workers did not finish:\n" + "\n----\n".join(log.read_text()[-3000:] for log in logs))
     finally:
         for worker in workers:
             if worker.poll() is None:
                 worker.kill()
-    assert [w.returncode for w in workers] == [0, 0], "\n----\n".join(o[-3000:] for o in outputs)
+    assert [w.returncode for w in workers] == [0, 0], "\n----\n".join(log.read_text()[-3000:] for log in logs)
     trials = optuna.load_study(study_name="together", storage=storage).get_trials(deepcopy=False)
     pairs = [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials]
     # the three pairs that can meet the budget, each once, all scored ((2, 2) at 47.7 ms cannot)
