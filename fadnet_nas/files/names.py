@@ -8,7 +8,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from ..errors import OutputError, OutputPathError, UsageError
+from ..errors import OutputError, UsageError
 from .atomic import write_target
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9+.-]+")
@@ -70,7 +70,7 @@ def output_file(path: str | os.PathLike[str], what: str = "output") -> Path:
         raise UsageError(f"{what} {file}: is a folder; give a file name", field=what)
     try:
         target = write_target(file)
-    except OutputPathError as exc:
-        raise OutputPathError(f"{what} {exc}", field=what) from None
+    except OutputError as exc:  # (OutputPathError too: the same class again, with the setting named)
+        raise type(exc)(f"{what} {exc}", field=what) from None
     output_folder(target.parent if str(target.parent) else ".", what)
     return file

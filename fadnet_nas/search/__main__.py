@@ -36,7 +36,7 @@ from .accuracy import (
     supernet_accuracy,
     supernet_pairs,
 )
-from .export import export_report, export_study
+from .export import export_report, export_study, study_folder
 from .objective import SearchObjective
 from .plan import (
     DEFAULT_PROXY_STEPS,
@@ -65,6 +65,7 @@ from .study import (
     open_study,
     requeue_interrupted,
     run_search,
+    storage_lock,
 )
 
 
@@ -72,12 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.search",
                    "Latency-constrained search over FADNet++ specs: minimises (EPE, latency_ms) with an Optuna\n"
                    "study, latency <= --budget-ms as a constraint, then exports best.yaml, the Pareto front as\n"
-                   "named specs and pareto.png. View it live: optuna-dashboard sqlite:///studies/fadnet.db")
+                   "named specs and pareto.png into <out>/<study>/. View it live: optuna-dashboard "
+                   "sqlite:///studies/fadnet.db")
     p.add_argument("--budget-ms", type=cli.finite_positive_float, required=True, help="latency budget in milliseconds (batch 1)")
     cli.add_common_arguments(p, size=(576, 960), size_help="the resolution latency is priced at (padded to multiples of 64)",
                              device="auto", profiles=True,
                              device_help="where latency comes from (a local device: measured here; a profile: predicted)",
-                             out="folder for best.yaml, the named variants and pareto.png", out_default="studies",
+                             out="folder of the studies' exports: <out>/<study>/ holds best.yaml, the named variants "
+                                 "and pareto.png; <out>/best.yaml and variants.json are the latest's", out_default="studies",
                              progress=True, json_output=True)
     cli.add_export_arguments(p)
     cli.add_runtime_arguments(p, "candidates run: their latency is that backend's (a --device profile must have been "
@@ -88,7 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"finished trials the study should hold (all workers together; default {DEFAULT_TRIALS}, "
                         f"--quick {QUICK['trials']})")
     p.add_argument("--timeout", type=cli.finite_positive_float, default=None, metavar="S", help="stop starting trials after S seconds")
-    p.add_argument("--seed", type=cli.seed, default=0, help="sampler seed (the proxy training always uses seed 0)")
+    p.add_argument("--seed", type=cli.seed, default=0, help="sampler seed (not of grid, whose order every worker shares; the proxy "
+                        "training always uses seed 0)")
     p.add_argument("--sampler", choices=("auto", *SAMPLERS), default="auto",
                    help="auto (default): with the supernet, every pair that could meet the budget is scored (a grid over "
                         "the feasible pairs, fastest first: a score costs seconds), then tpe for any further --trials; "
@@ -165,27 +169,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         constant = constant_epe(proxy, base.max_disp)
     name = args.study_name or study_name(space, label, args.budget_ms, args.height, args.width, accuracy, args.backend,
                                          args.precision, args.quick)
+    study_folder(args.out, name)  # where the export goes: refused now, not after the trials, if it cannot be
     settings = SearchSettings(args.budget_ms, label, resolution, space.name, accuracy.settings(), args.prune_factor)
     if not math.isfinite(constant):
         raise UsageError(f"--proxy-data {args.proxy_data}: a constant guess scores EPE {constant} on its validation "
                          "frames: they have no valid ground truth to score candidates on")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = make_storage(args.storage, args.heartbeat_interval, args.grace_period)
-    study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
-    record_accuracy(study, constant, accuracy)
-    if feasible_grid:
-        per_pair = len(space.precisions or (None,))
-        trials = feasible_grid_trials(args.trials, len(covered), space, args.quick)
-        queued = queue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
-        if queued:
-            report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
-    elif created and sampler != "grid" and not args.no_published:
-        queued = enqueue_published(study, space, base)
-        if queued:
-            report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
-    retried = requeue_interrupted(study)
-    if retried:
-        report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
+    with storage_lock(storage, f"queue:{name}"):  # workers starting together queue each candidate once
+        study, created = open_study(storage, name, make_sampler(sampler, args.seed, space), settings)
+        record_accuracy(study, constant, accuracy)
+        if feasible_grid:
+            per_pair = len(space.precisions or (None,))
+            trials = feasible_grid_trials(args.trials, len(covered), space, args.quick)
+            queued = queue_pairs(study, covered[: -(-trials // per_pair)], space.precisions)
+            if queued:
+                report.say(f"queued the {queued} pairs that could meet the budget, fastest first (every one is scored)")
+        elif created and sampler != "grid" and not args.no_published:
+            queued = enqueue_published(study, space, base)
+            if queued:
+                report.say(f"queued the published variants inside the space first: {', '.join(queued)}")
+        retried = requeue_interrupted(study)
+        if retried:
+            report.say(f"resuming: queued the parameters of interrupted trial(s) {', '.join(map(str, retried))} again")
     logging.getLogger("fadnet_nas").setLevel(logging.WARNING)
     scored_by = (f"supernet {accuracy.supernet_hash} on {accuracy.score_samples} validation pairs" if kind == "supernet" else
                  f"proxy {proxy.steps} steps over 4 rounds at {proxy.crop[0]}x{proxy.crop[1]}, batch {proxy.batch_size}")

@@ -65,14 +65,15 @@ def test_a_budget_that_is_not_a_positive_number_is_refused(tmp_path, capsys, bud
 
 @pytest.mark.parametrize("storage, message", [
     ("sqlite:///", "names no database file"),
-    ("sqlite:////proc/fadnet/x.db", "cannot create the folder of /proc/fadnet/x.db"),
+    ("sqlite:///{tmp}/file/x.db", "cannot create the folder of {tmp}/file/x.db"),  # (under a file: not even root can)
     ("nonsense", "is not a database URL"),
 ])
 def test_bad_storage_urls_are_one_line(tmp_path, capsys, storage, message):
+    (tmp_path / "file").write_text("")
     args = _args(tmp_path)
-    args[args.index("--storage") + 1] = storage
+    args[args.index("--storage") + 1] = storage.format(tmp=tmp_path)
     assert fadnet_nas.cli.run(search_main, args) == 2
-    assert message in _one_error_line(capsys.readouterr().err)
+    assert message.format(tmp=tmp_path) in _one_error_line(capsys.readouterr().err)
 
 
 def test_an_out_that_is_a_file_fails_before_any_trial(tmp_path, capsys):
@@ -91,9 +92,9 @@ def test_names_never_climb_out_of_the_output_folder(tmp_path):
                                                 "-o", str(work / "out"), "--names", names])
         assert code in (0, 2)
     written = {p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file()}
-    outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "tiny.yaml")}
+    outside = {p for p in written if p.parts[:2] != ("work", "out") and p.name not in ("s.db", "s.db.lock", "tiny.yaml")}
     assert not outside, outside
-    assert (work / "out" / "x-t.yaml").is_file() and (work / "out" / "abs-evil-t.yaml").is_file()
+    assert (work / "out" / "s" / "x-t.yaml").is_file() and (work / "out" / "s" / "abs-evil-t.yaml").is_file()
 
 
 def test_exporting_an_unknown_study_creates_nothing(tmp_path, capsys):
