@@ -259,13 +259,14 @@ def study_folder(out: str | Path, study_name: str) -> Path:
     >>> study_folder("studies", "ratio-pairs-agx-66ms-576x960")
     PosixPath('studies/ratio-pairs-agx-66ms-576x960')
     """
-    name = safe_name(study_name, "--study-name")
+    name = safe_name(study_name, "study name")
     if name in RESERVED_FOLDERS:
-        raise UsageError(f"--study-name: {study_name!r}: the study's export folder would be {Path(out) / name}, "
-                         "where the search keeps its supernets; pick another name")
+        raise UsageError(f"study name: {study_name!r}: the study's export folder would be {Path(out) / name}, "
+                         "where the search keeps its supernets; pick another name", field="study name")
     folder = inside(out, name)
     if folder.exists() and not folder.is_dir():
-        raise UsageError(f"--study-name: {study_name!r}: the study's export folder {folder} exists and is not a folder")
+        raise UsageError(f"study name: {study_name!r}: the study's export folder {folder} exists and is not a folder",
+                         field="study name")
     return folder
 
 

@@ -47,7 +47,7 @@ def test_the_convolution_kinds_are_required_of_a_kernel_model_not_of_a_predictor
     samples = [Kernel("conv", ("conv", 3, 1, 64, 128, "torch.float32"), (float(c), float(c + 4)), 1e-6 * c) for c in range(4, 40, 4)]
     predictor = KernelPredictor.fit(samples)  # convolutions only: a valid predictor, saved and read back
     assert KernelPredictor.from_dict(predictor.to_dict()).kinds.keys() == {"conv"}
-    model = KernelLatencyModel(predictor, scale=1.0).to_dict()
+    model = KernelLatencyModel(predictor, scale=1.0, size=(64, 128)).to_dict()
     with pytest.raises(ProfileError, match=r"^<kernel model>: predictor\.kinds: has no predictor of 'deconv' kernels"):
         KernelLatencyModel.from_dict(model)  # a model prices whole forwards, which run deconvolutions too
 

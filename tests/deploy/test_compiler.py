@@ -60,4 +60,4 @@ def test_a_command_says_it_in_one_line(tmp_path, env, problem):
     assert result.returncode == 2 and result.stdout == "" and "Traceback" not in result.stderr
     assert result.stderr.count("\n") == 1, result.stderr
     assert result.stderr.startswith("error: --backend compiled: torch.compile builds C++ and needs a C++ compiler, but ")
-    assert problem in result.stderr and "choose --backend eager" in result.stderr
+    assert problem in result.stderr and "choose the eager (or onnxruntime) backend" in result.stderr

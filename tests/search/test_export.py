@@ -108,7 +108,7 @@ def test_the_study_records_the_exported_names_and_a_reexport_replaces_them(tmp_p
     export_study(study, tmp_path / "out", "agx-46ms", plot=False)
     for reader in (study, optuna.load_study(study_name="s", storage=url)):
         assert reader.user_attrs["exported_variants"] == {"agx-46ms-t": 0, "agx-46ms-m": 1, "agx-46ms-++": 3}
-        assert reader.user_attrs["exported_variant_files"]["agx-46ms-t"] == str((tmp_path / "out" / "agx-46ms-t.yaml").resolve())
+        assert reader.user_attrs["exported_variant_files"]["agx-46ms-t"] == str((tmp_path / "out" / "s" / "agx-46ms-t.yaml").resolve())
         assert [t.user_attrs for t in reader.trials] == before  # finished trials are never changed
 
     # tier 40 picks trial 0, tier 46 trial 3: trial 1 is no longer exported
@@ -267,5 +267,5 @@ def test_a_study_folder_that_cannot_be_is_one_line(tmp_path):
     with pytest.raises(UsageError, match="where the search keeps its supernets"):
         study_folder(tmp_path, "supernets")
     (tmp_path / "taken").write_text("")
-    with pytest.raises(UsageError, match=r"^--study-name: 'taken': the study's export folder .* exists and is not a folder$"):
+    with pytest.raises(UsageError, match=r"^study name: 'taken': the study's export folder .* exists and is not a folder$"):
         export_study(_named("taken", 46), tmp_path, "x", plot=False)
