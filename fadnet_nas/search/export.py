@@ -267,7 +267,21 @@ def study_folder(out: str | Path, study_name: str) -> Path:
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"study name: {study_name!r}: the study's export folder {folder} exists and is not a folder",
                          field="study name")
+    owner = _folder_owner(folder)
+    if owner is not None and owner != study_name:
+        # two names that make one file name ("a b", "a-b"): the second study would overwrite the first's front
+        raise UsageError(f"study name: {study_name!r}: its export folder {folder} holds the export of study {owner!r}; "
+                         "pick a name that differs from it in letters, digits, '+', '.' or '-'", field="study name")
     return folder
+
+
+def _folder_owner(folder: Path) -> str | None:
+    """The study whose export ``folder``'s manifest records (None: no readable manifest there)."""
+    try:
+        recorded = json.loads((folder / MANIFEST_NAME).read_text()).get("study")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return recorded if isinstance(recorded, str) else None
 
 
 def export_study(study: optuna.Study, out: str | Path, prefix: str, tiers: Sequence[float] | None = None,

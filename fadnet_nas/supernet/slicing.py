@@ -226,7 +226,7 @@ class Supernet(FADNet):
         """Subnet (E, D) as a standalone ``build_model(spec)`` model holding copies of its slices.
 
         The model is in the supernet's mode; its BN running statistics are the supernet's slices
-        (recalibrate them before scoring: see :func:`fadnet_nas.supernet.recalibrate_bn`).
+        (recalibrate them before scoring: see :func:`fadnet_nas.supernet.scorer.recalibrate_bn`).
         """
         spec = self.subnet_spec(encoder_ratio, decoder_ratio, name)
         with torch.no_grad():

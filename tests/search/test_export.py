@@ -269,3 +269,16 @@ def test_a_study_folder_that_cannot_be_is_one_line(tmp_path):
     (tmp_path / "taken").write_text("")
     with pytest.raises(UsageError, match=r"^study name: 'taken': the study's export folder .* exists and is not a folder$"):
         export_study(_named("taken", 46), tmp_path, "x", plot=False)
+
+
+def test_two_study_names_that_make_one_folder_name_never_share_it(tmp_path):
+    from fadnet_nas.errors import UsageError
+
+    first = export_study(_named("tiny agx", 46), tmp_path, "a", plot=False)
+    again = export_study(_named("tiny agx", 44), tmp_path, "a", plot=False)  # the same study exports into its folder again
+    assert again.folder == first.folder == tmp_path / "tiny-agx"
+    kept = {path: path.read_bytes() for path in first.folder.iterdir()}
+    with pytest.raises(UsageError, match=r"^study name: 'tiny-agx': its export folder .*tiny-agx holds the export of "
+                                         r"study 'tiny agx'; pick a name"):
+        export_study(_named("tiny-agx", 46), tmp_path, "b", plot=False)
+    assert {path: path.read_bytes() for path in first.folder.iterdir()} == kept
