@@ -43,6 +43,9 @@ SCREENS: dict[str, tuple[str, dict]] = {
     "w8": ("rounds 1-2 weighted towards 1/8, the correlation's scale",
            {"weights": [[0.16, 0.16, 0.16, 0.32, 0.08, 0.04, 0.02], [0.32, 0.32, 0.16, 0.16, 0.04, 0.02, 0.01]]}),
     "reset": ("a fresh Adam state at each round, as the released code's one run per round", {"reset": True}),
+    "match": ("the matching loss (weight 1) in rounds 1-3", {"matching": 1.0}),
+    "feat5": ("5x the learning rate for the feature extractor (extract_network)", {"feature_lr": 5.0}),
+    "feat5m": ("feat5 + the matching loss (weight 1) in rounds 1-3", {"feature_lr": 5.0, "matching": 1.0}),
 }
 
 
@@ -70,13 +73,16 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
             rounds[i] = dataclasses.replace(rounds[i], weights=tuple(weights))
         if "lr" in patch:
             rounds = [dataclasses.replace(r, lr=patch["lr"]) for r in rounds]
+        if "matching" in patch:
+            rounds = [dataclasses.replace(r, matching=patch["matching"]) if i < 3 else r for i, r in enumerate(rounds)]
         if patch.get("nodecay"):
             rounds = [dataclasses.replace(r, lr_decay_every=10**6) if i < 3 else r for i, r in enumerate(rounds)]
         return dataclasses.replace(s, rounds=tuple(rounds), amsgrad=patch.get("amsgrad", s.amsgrad))
 
     schedule_module.BUILTIN["synthetic"] = patched_schedule
-    if "head_lr" in patch:
-        scale = patch["head_lr"]
+    if "head_lr" in patch or "feature_lr" in patch:
+        scaled = {"pred_": patch["head_lr"]} if "head_lr" in patch else {"extract_network.": patch["feature_lr"]}
+        (part, scale), = scaled.items()
 
         class ScaledAdam(torch.optim.Adam):
             def step(self, closure=None):
@@ -88,7 +94,7 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
                 return result
 
         def make_optimizer(model, schedule, device):
-            heads = [p for n, p in model.named_parameters() if "pred_" in n]
+            heads = [p for n, p in model.named_parameters() if part in n]
             ids = {id(p) for p in heads}
             rest = [p for p in model.parameters() if id(p) not in ids]
             return ScaledAdam([{"params": rest}, {"params": heads, "scale": scale}], lr=schedule.rounds[0].lr,
