@@ -41,14 +41,25 @@ def run_cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.Co
 def postgres_url_or_skip(url: str | None = None) -> str:
     """The test PostgreSQL URL (``FADNET_TEST_POSTGRES`` or the project's local server); skip, or fail under CI,
     when nothing answers there."""
+    url = url or os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
+    return _database_url_or_skip(url, "PostgreSQL", "FADNET_TEST_POSTGRES")
+
+
+def mysql_url_or_skip() -> str:
+    """The test MySQL/MariaDB URL (``FADNET_TEST_MYSQL`` or the project machines' local MariaDB); skip, or fail
+    under CI, when nothing answers there."""
+    url = os.environ.get("FADNET_TEST_MYSQL", "mysql+pymysql://root@127.0.0.1:3306/test")
+    return _database_url_or_skip(url, "MySQL", "FADNET_TEST_MYSQL")
+
+
+def _database_url_or_skip(url: str, what: str, variable: str) -> str:
     import sqlalchemy
 
-    url = url or os.environ.get("FADNET_TEST_POSTGRES", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
     try:
         with sqlalchemy.create_engine(url).connect():
             pass
     except Exception as exc:  # no server, no driver, refused: all mean "cannot run this here"
-        reason = f"no PostgreSQL answers at {url} ({type(exc).__name__}); set FADNET_TEST_POSTGRES"
+        reason = f"no {what} answers at {url} ({type(exc).__name__}); set {variable}"
         if os.environ.get("CI"):
             pytest.fail(reason)
         pytest.skip(reason)

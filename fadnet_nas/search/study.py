@@ -140,12 +140,19 @@ def storage_lock(storage: RDBStorage, name: str) -> Iterator[None]:
     if dialect == "postgresql":
         take, give = "SELECT pg_advisory_lock(%s)", "SELECT pg_advisory_unlock(%s)"
     elif dialect in ("mysql", "mariadb"):
-        take, give, key = "SELECT GET_LOCK(%s, -1)", "SELECT RELEASE_LOCK(%s)", f"fadnet-{key}"  # type: ignore[assignment]
+        # waits of a minute, repeated: MariaDB answers NULL (no lock) to MySQL's negative "wait for ever"
+        take, give, key = "SELECT GET_LOCK(%s, 60)", "SELECT RELEASE_LOCK(%s)", f"fadnet-{key}"  # type: ignore[assignment]
     else:  # a database without named locks: one worker at a time is the user's to ensure
         yield
         return
     with storage.engine.connect() as connection:
-        connection.exec_driver_sql(take, (key,))
+        while True:
+            taken = connection.exec_driver_sql(take, (key,)).scalar()
+            if dialect == "postgresql" or taken == 1:  # (pg_advisory_lock returns once it holds the lock)
+                break
+            if taken is None:
+                raise SearchError(f"the database refused the lock {name!r} (GET_LOCK answered NULL)",
+                                  field="storage URL")
         try:
             yield
         finally:
