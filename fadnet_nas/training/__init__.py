@@ -4,14 +4,16 @@
 - :mod:`.schedule` — the four rounds (loss weights, length, learning rate) as a YAML-able object;
 - :mod:`.batches`  — the samples and augmentation of every step, as functions of its position;
 - :mod:`.state`    — what a run records of its init file, random state and weights (checksum);
+- :mod:`.config`   — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
 - :mod:`.trainer`  — the loop: atomic checkpoints, exact resume, DDP, NaN guard, moving average, curve;
 - :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.
 """
 
+from .config import TRAIN_BACKENDS, TrainConfig
 from .front import Front, FrontVariant, VariantRun, front_table, load_front, plan_front, train_front
 from .losses import fadnet_loss, matching_loss, multiscale_loss
 from .schedule import BUILTIN, Schedule, dump_schedule, load_schedule, sceneflow_schedule, synthetic_schedule
-from .trainer import TRAIN_BACKENDS, TRAINING_REVISION, TrainConfig, Trainer, summary_table
+from .trainer import TRAINING_REVISION, Trainer, summary_table
 
 __all__ = [
     "BUILTIN", "TRAINING_REVISION", "TRAIN_BACKENDS", "Front", "FrontVariant", "Schedule", "TrainConfig", "Trainer",

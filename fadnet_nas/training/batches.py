@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import DataLoader, Dataset
 
-from ..data import StereoSample, TrainTransform
+from ..data import ColorJitter, StereoSample, TrainTransform
 from ..errors import CorruptSampleError
+from .config import TrainConfig
 
 
 def mix_seed(*values: int) -> int:
@@ -62,3 +63,21 @@ def collate_batch(items: list[dict]) -> dict:
     batch: dict[str, Any] = torch.utils.data.default_collate(good) if good else {}
     batch["corrupt"] = [item["corrupt"] for item in items if "corrupt" in item]
     return batch
+
+
+def epoch_loader(data: Dataset, config: TrainConfig, round_index: int, epoch: int, steps: int, first_step: int,
+                 pin_memory: bool = False) -> DataLoader:
+    """The batches of ``config.rank`` for steps ``first_step`` to ``steps`` of (round, epoch) of a run on ``data``:
+    each rank's share of every global batch, cropped and jittered as ``config`` says."""
+    global_batch = config.batch_size * config.world_size
+    indices = step_indices(len(data), global_batch, steps, config.seed, round_index, epoch)
+    items = []
+    for step in range(first_step, steps):
+        for slot in range(config.rank * config.batch_size, (config.rank + 1) * config.batch_size):
+            items.append((int(indices[step, slot]), mix_seed(config.seed, round_index, epoch, step, slot)))
+    transform = TrainTransform(config.crop_size,
+                               ColorJitter(independent=config.independent_jitter) if config.jitter else None)
+    # a curriculum (synthetic presets with stages) gives each round its own samples
+    base = data.for_round(round_index) if hasattr(data, "for_round") else data
+    return DataLoader(PositionedSamples(base, transform, items), batch_size=config.batch_size,
+                      num_workers=config.workers, collate_fn=collate_batch, pin_memory=pin_memory)

@@ -2,7 +2,7 @@
 
 The init file a run starts from (path and SHA-256), the global generators' states (saved in
 ``last.pth`` as tensors and plain data, so ``weights_only`` loading reads them) and a checksum
-of the parameters, which DDP ranks compare.
+of the parameters, which DDP ranks compare (:func:`rank_checksums`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.distributed as dist
 
 from ..model.checkpoint import check_recorded_spec, load_checkpoint, read_checkpoint
 from ..spec import Spec
@@ -78,3 +79,13 @@ def weights_checksum(model: torch.nn.Module) -> str:
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()[:16]
+
+
+def rank_checksums(model: torch.nn.Module, world_size: int) -> list[str]:
+    """Every rank's :func:`weights_checksum` of ``model``, in rank order (under DDP, a collective every rank calls)."""
+    checksum = weights_checksum(model)
+    if world_size == 1:
+        return [checksum]
+    gathered: list[str | None] = [None] * world_size
+    dist.all_gather_object(gathered, checksum)
+    return [str(c) for c in gathered]

@@ -35,97 +35,27 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ..data import ColorJitter, TrainTransform
 from ..errors import FadnetError, TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..files import atomic_save, atomic_write_text, remove_stale_temps
 from ..model import build_model
 from ..model.checkpoint import read_checkpoint
-from ..spec import Spec, spec_from_dict
+from ..spec import spec_from_dict
 from .average import WeightAverage
-from .batches import PositionedSamples, collate_batch, mix_seed, step_indices
+from .batches import epoch_loader
+from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .curve import plot_learning_curve
 from .losses import fadnet_loss, matching_loss
-from .schedule import Schedule, schedule_from_dict
-from .state import describe_init, load_init, rng_state, set_rng_state, weights_checksum
+from .schedule import schedule_from_dict
+from .state import describe_init, load_init, rank_checksums, rng_state, set_rng_state
 
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
 #: reused as if they were this code's.
 TRAINING_REVISION = 4
-
-
-@dataclass
-class TrainConfig:
-    """Everything a run needs besides the data sets."""
-
-    spec: Spec
-    schedule: Schedule
-    out_dir: Path | None  # None: train in memory, write nothing (the search's accuracy proxy)
-    batch_size: int = 4
-    crop_size: tuple[int, int] = (384, 768)
-    device: str = "cpu"
-    seed: int = 0
-    workers: int = 0
-    amp: bool | None = None  # None: on for CUDA
-    val_samples: int | None = 50
-    independent_jitter: bool = False
-    rank: int = 0
-    world_size: int = 1
-    progress: bool = True
-    data_name: str = "synthetic"
-    report: bool = True  # print one line per epoch
-    #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs, at most ``val_samples``, and the train EPE
-    #: since the last point); None: about ``curve_points`` points over a run that writes a folder, none in memory; 0: none
-    curve_every: int | None = None
-    #: about how many curve points a run gets when ``curve_every`` is None
-    curve_points: int = 40
-    curve_samples: int = 16
-    jitter: bool = True  # colour jitter of the training crops
-    #: start from the weights of this checkpoint (ours, a final.pth/last.pth, or a released one) instead of the
-    #: seed's random ones; a checkpoint that records a spec must record this network
-    init: Path | None = None
-    #: UNSAFE: let ``init`` and :meth:`Trainer.resume` read checkpoints that hold arbitrary Python objects
-    trust_checkpoint: bool = False
-    #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
-    #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
-    grad_clip: float | None = None
-    #: "eager", or "compiled": the forward and backward through ``torch.compile`` (AOTAutograd + Inductor), which
-    #: fuses the elementwise work around the convolutions; it compiles on the first steps (minutes on two CPU cores,
-    #: so the embedded CPU default stays eager). A supernet trains eagerly: each covered pair would be a compile.
-    train_backend: str = "eager"
-    #: train in channels_last (True) or NCHW (False); None: channels_last on the CPU (see :func:`training_layout`)
-    channels_last: bool | None = None
-
-
-TRAIN_BACKENDS = ("eager", "compiled")
-
-
-def training_layout(model: torch.nn.Module, device: torch.device, channels_last: bool | None = None) -> torch.memory_format:
-    """The layout a run trains ``model`` in: with ``channels_last`` None, channels_last on the CPU, where
-    oneDNN's NHWC convolutions (forward and backward) are the faster ones, and NCHW elsewhere; a model
-    that keeps NCHW in both modes (a supernet: its weight slices are NCHW) always trains NCHW."""
-    if getattr(model, "inference_memory_format", None) == torch.contiguous_format:
-        return torch.contiguous_format
-    if channels_last is None:
-        channels_last = device.type == "cpu"
-    return torch.channels_last if channels_last else torch.contiguous_format
-
-
-def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
-    """Adam (AMSGrad as the schedule says) over ``model``'s parameters, at the first round's rate.
-
-    The fused implementation (one kernel for every parameter's whole update) where torch has it for
-    the device, CPU and CUDA: on FADNet-T's 264 tensors it takes a third of the time of the foreach
-    one (``benchmarks/bench_train_step.py``); elsewhere foreach.
-    """
-    fast = {"fused": True} if device.type in ("cpu", "cuda") else {"foreach": True}
-    return torch.optim.Adam(model.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas, amsgrad=schedule.amsgrad,
-                            weight_decay=schedule.weight_decay, **fast)
 
 
 @dataclass
@@ -360,18 +290,9 @@ class Trainer:
 
     # the loop -----------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
-        cfg = self.config
-        global_batch = cfg.batch_size * cfg.world_size
-        indices = step_indices(len(self.train_data), global_batch, steps, cfg.seed, round_index, epoch)
-        items = []
-        for step in range(first_step, steps):
-            for slot in range(cfg.rank * cfg.batch_size, (cfg.rank + 1) * cfg.batch_size):
-                items.append((int(indices[step, slot]), mix_seed(cfg.seed, round_index, epoch, step, slot)))
-        transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter) if cfg.jitter else None)
-        # a curriculum (synthetic presets with stages) gives each round its own samples
-        base = self.train_data.for_round(round_index) if hasattr(self.train_data, "for_round") else self.train_data
-        return DataLoader(PositionedSamples(base, transform, items), batch_size=cfg.batch_size,
-                          num_workers=cfg.workers, collate_fn=collate_batch, pin_memory=self.device.type == "cuda")
+        """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
+        return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
+                            pin_memory=self.device.type == "cuda")
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
         left = batch["left"].to(self.device, non_blocking=True)
@@ -615,12 +536,7 @@ class Trainer:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
         if not self.weights_finite():
             raise TrainingError("non-finite weights at the end of training; final.pth not written")
-        checksum = weights_checksum(self.module)
-        checksums = [checksum]
-        if self.config.world_size > 1:
-            gathered: list[str | None] = [None] * self.config.world_size
-            dist.all_gather_object(gathered, checksum)
-            checksums = [str(c) for c in gathered]
+        checksums = rank_checksums(self.module, self.config.world_size)
         summary = {
             "spec": self.config.spec.to_dict(),
             "content_hash": self.config.spec.content_hash,
