@@ -168,9 +168,9 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     seconds = time.time() - started
     final = evaluate(trainer.evaluated, val, "synthetic", "cpu", spec.max_disp)
     curve = [{"step": p["global_step"], "round": p["round"], "train_epe": round(p["train_epe"], 4),
-              "val_epe": round(p["val_epe"], 4)} for p in trainer.curve]
-    rounds = [round(s.val_epe, 4) if s.val_epe is not None else None for s in trainer.summaries]
-    below = next((p["global_step"] for p in trainer.curve if p["val_epe"] < 0.75 * floor.epe), None)
+              "val_epe": round(p["val_epe"], 4)} for p in trainer.metrics.curve]
+    rounds = [round(s.val_epe, 4) if s.val_epe is not None else None for s in trainer.metrics.summaries]
+    below = next((p["global_step"] for p in trainer.metrics.curve if p["val_epe"] < 0.75 * floor.epe), None)
     return {"name": name, "what": EXPERIMENTS[name][0] if name in EXPERIMENTS else name, "overrides": overrides,
             "spec": spec.name, "crop": list(crop), "steps_per_round": args.steps,
             "total_steps": sum(r.steps for r in schedule.rounds), "constant_epe": round(floor.epe, 4),

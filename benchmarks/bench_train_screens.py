@@ -110,7 +110,7 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
 
     def reported_point(self):
         point(self)
-        c = self.curve[-1]
+        c = self.metrics.curve[-1]
         print(json.dumps({"step": c["global_step"], "val": c["val_epe"], "train": c["train_epe"], "t": time.time() - start}), flush=True)
         if limit and c["global_step"] >= limit:
             os._exit(0)

@@ -68,7 +68,7 @@ def main() -> None:
             # the curve point scored the average (trainer.evaluated); trainer.module holds the raw weights
             rows.append({"step": trainer.position.global_step, "raw": ratio(trainer.module, False),
                          "raw_precise_bn": ratio(trainer.module, True),
-                         "average": round(trainer.curve[-1]["val_epe"] / floor.epe, 3),
+                         "average": round(trainer.metrics.curve[-1]["val_epe"] / floor.epe, 3),
                          "average_precise_bn": ratio(trainer.evaluated, True)})
             print(rows[-1], flush=True)
 

@@ -6,14 +6,17 @@
 - :mod:`.state`    — what a run records of its init file, random state and weights (checksum);
 - :mod:`.config`   — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
 - :mod:`.trainer`  — the loop: atomic checkpoints, exact resume, DDP, NaN guard, moving average, curve;
+- :mod:`.metrics_log` — epoch rows, curve points, their files (``metrics.csv``, ``curve.csv``, the picture),
+  TensorBoard, the printed lines;
 - :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.
 """
 
 from .config import TRAIN_BACKENDS, TrainConfig
 from .front import Front, FrontVariant, VariantRun, front_table, load_front, plan_front, train_front
 from .losses import fadnet_loss, matching_loss, multiscale_loss
+from .metrics_log import summary_table
 from .schedule import BUILTIN, Schedule, dump_schedule, load_schedule, sceneflow_schedule, synthetic_schedule
-from .trainer import TRAINING_REVISION, Trainer, summary_table
+from .trainer import TRAINING_REVISION, Trainer
 
 __all__ = [
     "BUILTIN", "TRAINING_REVISION", "TRAIN_BACKENDS", "Front", "FrontVariant", "Schedule", "TrainConfig", "Trainer",

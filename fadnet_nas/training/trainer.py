@@ -22,9 +22,7 @@ every global batch, and only rank 0 writes files.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import math
 import time
@@ -33,7 +31,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
@@ -47,8 +44,8 @@ from ..spec import spec_from_dict
 from .average import WeightAverage
 from .batches import epoch_loader
 from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
-from .curve import plot_learning_curve
 from .losses import fadnet_loss, matching_loss
+from .metrics_log import MetricsLog, RoundSummary, round_summary
 from .schedule import schedule_from_dict
 from .state import describe_init, load_init, rank_checksums, rng_state, set_rng_state
 
@@ -66,17 +63,6 @@ class Position:
     epoch: int = 0
     step: int = 0
     global_step: int = 0
-
-
-@dataclass
-class RoundSummary:
-    round: int
-    steps: int
-    train_loss: float
-    train_epe: float
-    val_epe: float | None
-    val_d1_all: float | None
-    seconds: float
 
 
 class Trainer:
@@ -119,18 +105,16 @@ class Trainer:
         # CUDA autocasts to fp16, which needs loss scaling; the CPU autocasts to bf16, which does not
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp and self.device.type == "cuda")
         self.position = Position()
-        self.history: list[dict[str, Any]] = []
-        #: learning-curve points: global_step, round, train_epe (mean since the last point), val_epe
-        self.curve: list[dict[str, Any]] = []
-        self._curve_epes: list[float] = []
         self._constant: ConstantGuess | None = None
         self._curve_data: list[Any] | None = None
-        self.summaries: list[RoundSummary] = []
         self.skipped: list[str] = []
         self.main = config.rank == 0
         self.out = Path(config.out_dir) if config.out_dir is not None else None
         #: whether this process writes the run folder (rank 0 of a run that has one)
         self.writes = self.main and self.out is not None
+        #: epoch rows, learning-curve points and round summaries (written into the run folder by the writing rank)
+        self.metrics = MetricsLog(self.out if self.writes else None, f"{config.spec.name} on {config.data_name}",
+                                  len(schedule.rounds))
         #: set by :meth:`request_stop` (a SIGINT handler): checkpoint and stop after the current step
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
@@ -217,33 +201,16 @@ class Trainer:
             "rng": rng_state(),
             "spec": self.config.spec.to_dict(),
             "schedule": self.config.schedule.to_dict(),
-            "history": self.history,
-            "curve": self.curve,
-            "curve_window": self._curve_epes,
-            "summaries": [dataclasses.asdict(s) for s in self.summaries],
+            "history": self.metrics.history,
+            "curve": self.metrics.curve,
+            "curve_window": self.metrics.curve_window,
+            "summaries": [dataclasses.asdict(s) for s in self.metrics.summaries],
             "skipped": self.skipped,
             **self._extra_state(),
             "init": self.init,
         }
         atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
-        self._write_metrics()
-
-    def _write_metrics(self) -> None:
-        """``metrics.csv`` and ``curve.csv`` rewritten from what the checkpoint holds (a resumed run never
-        repeats a row), and ``learning_curve.png`` drawn from them."""
-        if not self.writes:
-            return
-        for name, rows in (("metrics.csv", self.history), ("curve.csv", self.curve)):
-            if rows:
-                buffer = io.StringIO()
-                writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
-                atomic_write_text(self.out / name, buffer.getvalue())
-        if self.curve or self.history:
-            plot_learning_curve(self.out / "learning_curve.png", self.curve, self.history, self.constant,
-                                title=f"{self.config.spec.name} on {self.config.data_name}",
-                                rounds=len(self.config.schedule.rounds))
+        self.metrics.write(lambda: self.constant)
 
     _RESUMABLE = ("state_dict", "optimizer", "scaler", "position", "rng", "spec", "schedule", "history", "summaries")
 
@@ -281,10 +248,10 @@ class Trainer:
         if self.ema is not None:
             self.ema.load_state_dict(state["ema"])
         self.position = Position(**state["position"])
-        self.history = list(state["history"])
-        self.curve = list(state.get("curve", []))
-        self._curve_epes = list(state.get("curve_window", []))
-        self.summaries = [RoundSummary(**s) for s in state["summaries"]]
+        self.metrics.history = list(state["history"])
+        self.metrics.curve = list(state.get("curve", []))
+        self.metrics.curve_window = list(state.get("curve_window", []))
+        self.metrics.summaries = [RoundSummary(**s) for s in state["summaries"]]
         self.skipped = list(state.get("skipped", []))
         set_rng_state(state["rng"])
 
@@ -388,12 +355,7 @@ class Trainer:
         val_epe = float("nan")
         if self._curve_data:
             val_epe = evaluate(self.validation_model(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
-        self.curve.append({
-            "global_step": self.position.global_step, "round": self.position.round + 1,
-            "train_epe": float(np.mean(self._curve_epes)) if self._curve_epes else float("nan"),
-            "val_epe": val_epe, "time": time.time(),
-        })
-        self._curve_epes = []
+        self.metrics.add_curve_point(self.position.global_step, self.position.round + 1, val_epe)
 
     def validation_model(self) -> torch.nn.Module:
         """The model each epoch's validation and the learning curve score (the evaluated weights)."""
@@ -430,7 +392,7 @@ class Trainer:
             if not self.updating:  # never save weights whose step the position does not count yet
                 self.save()
             raise
-        return self.summaries
+        return self.metrics.summaries
 
     def _run_round(self, rounds, steps_per_epoch: int, on_epoch_end) -> None:  # noqa: ANN001
         p = self.position
@@ -461,7 +423,7 @@ class Trainer:
                         self.ema.update_parameters(self.module)
                     losses.append(loss)
                     epes.append(epe_value)
-                    self._curve_epes.append(epe_value)
+                    self.metrics.curve_window.append(epe_value)
                     bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
                 p.step += 1
                 p.global_step += 1
@@ -484,10 +446,7 @@ class Trainer:
             p.epoch += 1
             p.step = 0
             if p.epoch >= epochs:
-                self.summaries.append(RoundSummary(
-                    p.round + 1, len(losses), float(np.mean(losses[-50:])) if losses else float("nan"),
-                    float(np.mean(epes[-50:])) if epes else float("nan"),
-                    val.all.epe if val else None, val.all.d1_all if val else None, time.time() - started))
+                self.metrics.summaries.append(round_summary(p.round + 1, losses, epes, val, started))
                 p.round += 1
                 p.epoch = 0
             self.save()
@@ -495,42 +454,14 @@ class Trainer:
                 on_epoch_end(self)
 
     def _log_epoch(self, losses: list[float], epes: list[float], val: EvaluationResult | None, lr: float) -> None:
+        """The epoch's row (every rank keeps it), its line (rank 0, with ``report``) and TensorBoard scalars."""
         p = self.position
-        row = {
-            "round": p.round + 1, "epoch": p.epoch + 1, "global_step": p.global_step,
-            "train_loss": float(np.mean(losses[-50:])) if losses else float("nan"),
-            "train_epe": float(np.mean(epes[-50:])) if epes else float("nan"),
-            "val_epe": val.all.epe if val else float("nan"), "val_d1_all": val.all.d1_all if val else float("nan"),
-            "val_bad_3": val.all.bad_3 if val else float("nan"),
-            "constant_epe": self.constant.epe if val and self.constant else float("nan"), "lr": lr, "time": time.time(),
-        }
-        self.history.append(row)
-        if not self.main:
-            return
-        if self.config.report:
-            versus = ""
-            if val and self.constant:
-                versus = f" ({row['val_epe'] / self.constant.epe:.2f}x the constant guess {self.constant.epe:.3f})"
-            tqdm.write(f"round {row['round']} epoch {row['epoch']}: loss {row['train_loss']:.3f}, train EPE "
-                       f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}{versus}, val D1 {row['val_d1_all']:.2f} %")
-        if not self.writes:
-            return
-        if self._tensorboard is not None:
-            for key in ("train_loss", "train_epe", "val_epe", "val_d1_all", "lr"):
-                self._tensorboard.add_scalar(key, row[key], p.global_step)
-
-    @property
-    def _tensorboard(self):  # noqa: ANN202 - optional dependency
-        if not hasattr(self, "_tb"):
-            self._tb = None
-            if self.writes:
-                try:
-                    from torch.utils.tensorboard import SummaryWriter
-                except ImportError:  # tensorboard is optional
-                    pass
-                else:
-                    self._tb = SummaryWriter(str(self.out / "tensorboard"))
-        return self._tb
+        constant = self.constant if val else None
+        row = self.metrics.add_epoch(p.round + 1, p.epoch + 1, p.global_step, losses, epes, val, constant, lr)
+        if self.main and self.config.report:
+            tqdm.write(MetricsLog.epoch_line(row, constant))
+        if self.writes:
+            self.metrics.to_tensorboard(row)
 
     def finish(self) -> dict[str, Any]:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
@@ -540,7 +471,7 @@ class Trainer:
         summary = {
             "spec": self.config.spec.to_dict(),
             "content_hash": self.config.spec.content_hash,
-            "rounds": [dataclasses.asdict(s) for s in self.summaries],
+            "rounds": [dataclasses.asdict(s) for s in self.metrics.summaries],
             "global_steps": self.position.global_step,
             "skipped_corrupt_samples": len(self.skipped),
             "rank_weight_checksums": checksums,
@@ -557,12 +488,3 @@ class Trainer:
             atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
         return summary
 
-
-def summary_table(summaries: list[RoundSummary]) -> str:
-    """The per-round table printed at the end of a run."""
-    lines = [f"{'round':>5} {'steps':>6} {'train loss':>10} {'train EPE':>9} {'val EPE':>8} {'val D1 %':>8} {'time s':>7}"]
-    for s in summaries:
-        val_epe = f"{s.val_epe:8.3f}" if s.val_epe is not None else f"{'-':>8}"
-        val_d1 = f"{s.val_d1_all:8.2f}" if s.val_d1_all is not None else f"{'-':>8}"
-        lines.append(f"{s.round:5d} {s.steps:6d} {s.train_loss:10.3f} {s.train_epe:9.3f} {val_epe} {val_d1} {s.seconds:7.0f}")
-    return "\n".join(lines)

@@ -286,7 +286,7 @@ def test_a_resumed_run_draws_the_same_learning_curve(tmp_path):
     resumed.run()
 
     def points(t):
-        return [(p["global_step"], p["round"], p["train_epe"], p["val_epe"]) for p in t.curve]
+        return [(p["global_step"], p["round"], p["train_epe"], p["val_epe"]) for p in t.metrics.curve]
 
     assert [p[0] for p in points(reference)] == [2, 4, 6, 8, 10, 12]
     assert points(resumed) == points(reference)
@@ -301,7 +301,7 @@ def test_the_learning_curve_scores_no_more_pairs_than_validation(tmp_path):
     trainer.config.curve_every = 1  # curve_samples stays at its default, 16
     trainer.run()
     assert len(trainer._curve_data) == 2
-    assert len(trainer.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.curve)
+    assert len(trainer.metrics.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.metrics.curve)
 
 
 @pytest.mark.parametrize(("args", "amp"), [((), "auto"), (("--amp", "on"), "on"), (("--amp", "off"), "off"), (("--no-amp",), "off")])
