@@ -6,6 +6,7 @@
 - :mod:`.state`    — what a run records of its init file, random state and weights (checksum);
 - :mod:`.config`   — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
 - :mod:`.trainer`  — the loop: atomic checkpoints, exact resume, DDP, NaN guard, moving average, curve;
+- :mod:`.run_checkpoint` — ``last.pth`` (its format), ``final.pth`` and ``summary.json``;
 - :mod:`.metrics_log` — epoch rows, curve points, their files (``metrics.csv``, ``curve.csv``, the picture),
   TensorBoard, the printed lines;
 - :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.

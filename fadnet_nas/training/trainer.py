@@ -1,33 +1,27 @@
-"""Training any spec with the four-round FADNet++ schedule; exact stop-and-resume.
+"""The training loop: any spec through the four-round FADNet++ schedule, with exact stop-and-resume.
 
-Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly
-the batches the uninterrupted run would have seen; RNG states are saved as well
-(:mod:`.state`), for anything that draws from the global generators.
+:class:`Trainer` runs rounds of epochs of steps (forward, loss, update, the moving average's update),
+learning-curve points between steps and a validation after every epoch, and saves after every epoch
+and on a stop (Ctrl-C: :meth:`Trainer.request_stop`). Its settings are a :class:`~.config.TrainConfig`;
+what it writes has its own modules: ``last.pth``, ``final.pth`` and ``summary.json``
+(:mod:`.run_checkpoint`), the metrics files and the printed lines (:mod:`.metrics_log`).
 
-A run starts from the seed's random weights or, with ``TrainConfig.init``, from the weights of a
-checkpoint of the same network; that file (path and SHA-256) is recorded in ``last.pth`` and
-``summary.json``, so a resumed run needs only ``last.pth``.
+Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly the
+batches the uninterrupted run would have seen; RNG states are saved as well (:mod:`.state`), for
+anything that draws from the global generators. A run starts from the seed's random weights or, with
+``TrainConfig.init``, from a checkpoint of the same network (recorded, so a resume needs only
+``last.pth``). Without an ``out_dir`` it trains in memory and writes nothing (the search's proxy).
 
-A run without an ``out_dir`` trains in memory and writes nothing (the search's accuracy proxy).
-Checkpoints (``last.pth``, written atomically after every epoch, on Ctrl-C and at the end)
-hold model, optimizer, AMP scaler, position (round, epoch, step, global step), RNG states,
-the spec, the schedule and the init file. ``final.pth`` holds the trained weights and the spec.
-A non-finite loss stops the run with :class:`TrainingError` and leaves the last good
-checkpoint untouched.
-
-Distributed: one process per device (``torchrun``); rank and world size are passed in by the
-CLI. Gradients are averaged by DistributedDataParallel, each rank trains on its own shard of
-every global batch, and only rank 0 writes files.
+Distributed: one process per device (``torchrun``); rank and world size are passed in by the CLI.
+Gradients are averaged by DistributedDataParallel, each rank trains on its own shard of every global
+batch, and only rank 0 writes files.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,32 +31,20 @@ from tqdm import tqdm
 
 from ..errors import FadnetError, TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
-from ..files import atomic_save, atomic_write_text, remove_stale_temps
+from ..files import remove_stale_temps
 from ..model import build_model
-from ..model.checkpoint import read_checkpoint
-from ..spec import spec_from_dict
 from .average import WeightAverage
 from .batches import epoch_loader
 from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .losses import fadnet_loss, matching_loss
 from .metrics_log import MetricsLog, RoundSummary, round_summary
-from .schedule import schedule_from_dict
-from .state import describe_init, load_init, rank_checksums, rng_state, set_rng_state
+from .run_checkpoint import RUN_FILES, Position, last_good, read_last, restore_last, run_summary, save_last, weights_finite, write_final
+from .state import load_init, rank_checksums
 
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
 #: reused as if they were this code's.
 TRAINING_REVISION = 4
-
-
-@dataclass
-class Position:
-    """Where a run stands: the next step to run is (round, epoch, step)."""
-
-    round: int = 0
-    epoch: int = 0
-    step: int = 0
-    global_step: int = 0
 
 
 class Trainer:
@@ -153,16 +135,9 @@ class Trainer:
         self.stop_requested = True
         return at_once
 
-    def _last_good(self) -> str:
-        """Which checkpoint a stop leaves: named only when it is there."""
-        path = self.checkpoint_path
-        if path is None:
-            return "nothing was saved"
-        return f"the last good checkpoint is {path}" if path.is_file() else "no checkpoint was saved yet"
-
     def _where(self) -> str:
         p = self.position
-        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {self._last_good()}"
+        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {last_good(self.checkpoint_path)}"
 
     def _keep_training(self, error: FadnetError) -> FadnetError:
         """``error`` (validation data failed between steps: a learning-curve point or an epoch's validation),
@@ -174,45 +149,21 @@ class Trainer:
         try:
             self.save()
             kept = (f"the training so far is saved in {self.checkpoint_path} (--resume goes on from there)"
-                    if self.checkpoint_path is not None and self.checkpoint_path.is_file() else self._last_good())
+                    if self.checkpoint_path is not None and self.checkpoint_path.is_file()
+                    else last_good(self.checkpoint_path))
         except FadnetError:  # weights that are not finite are never saved
-            kept = self._last_good()
+            kept = last_good(self.checkpoint_path)
         error.args = (f"{error}; stopped, {kept}",)
         return error
 
     def save(self) -> None:
-        """Write ``last.pth`` (and ``metrics.csv``); weights that are not finite are never saved.
-
-        Weights that turn non-finite in an update make the next step's loss non-finite, which
-        stops the run; this check covers the update just before a save, at no cost per step.
-        """
+        """Write ``last.pth`` (and the metrics files); weights that are not finite are never saved."""
         if not self.writes:
             return
-        if not self.weights_finite():
-            raise TrainingError(f"non-finite weights after {self.position.global_step} steps (is the learning rate "
-                                f"too high?); not saved, {self._last_good()}")
-        payload = {
-            "format": "fadnet_nas.train/1",
-            "state_dict": self.module.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "scaler": self.scaler.state_dict(),
-            **({"ema": self.ema.state_dict()} if self.ema is not None else {}),
-            "position": dataclasses.asdict(self.position),
-            "rng": rng_state(),
-            "spec": self.config.spec.to_dict(),
-            "schedule": self.config.schedule.to_dict(),
-            "history": self.metrics.history,
-            "curve": self.metrics.curve,
-            "curve_window": self.metrics.curve_window,
-            "summaries": [dataclasses.asdict(s) for s in self.metrics.summaries],
-            "skipped": self.skipped,
-            **self._extra_state(),
-            "init": self.init,
-        }
-        atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
+        save_last(self.checkpoint_path, network=self.module, optimizer=self.optimizer, scaler=self.scaler,
+                  average=self.ema, position=self.position, spec=self.config.spec, schedule=self.config.schedule,
+                  metrics=self.metrics, skipped=self.skipped, extra=self._extra_state(), init=self.init)
         self.metrics.write(lambda: self.constant)
-
-    _RESUMABLE = ("state_dict", "optimizer", "scaler", "position", "rng", "spec", "schedule", "history", "summaries")
 
     def resume(self, trust: bool = False) -> None:
         """Continue from ``last.pth``; the spec and schedule must be those of the run.
@@ -222,38 +173,12 @@ class Trainer:
         that holds arbitrary Python objects (see :func:`fadnet_nas.model.checkpoint.read_checkpoint`);
         ours never need it.
         """
-        state = read_checkpoint(self.checkpoint_path, trust or self.config.trust_checkpoint)
-        missing = [key for key in self._RESUMABLE if key not in state]
-        if missing:
-            raise TrainingError(f"{self.checkpoint_path}: is not a resumable checkpoint (no {', '.join(missing)}); "
-                                "a final.pth holds weights only: resume from the last.pth of a run folder")
-        spec = spec_from_dict(state["spec"], source=f"{self.checkpoint_path}: spec")
-        if spec.content_hash != self.config.spec.content_hash:
-            raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
-                                f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
-        saved = schedule_from_dict(state["schedule"])
-        current = self.config.schedule
-        if (saved.rounds, saved.ema, saved.ema_warmup, saved.reset_each_round) != (
-                current.rounds, current.ema, current.ema_warmup, current.reset_each_round):
-            raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
-        self._check_extra_state(state)
-        recorded = state.get("init")
-        if self.config.init is not None and (recorded or {}).get("sha256") != (self.init or {}).get("sha256"):
-            raise TrainingError(f"{self.checkpoint_path}: the run started from {describe_init(recorded)}, "
-                                f"not from {describe_init(self.init)}; resume with the same init file or start a new run folder")
-        self.init = recorded
-        self.module.load_state_dict(state["state_dict"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.scaler.load_state_dict(state["scaler"])
-        if self.ema is not None:
-            self.ema.load_state_dict(state["ema"])
-        self.position = Position(**state["position"])
-        self.metrics.history = list(state["history"])
-        self.metrics.curve = list(state.get("curve", []))
-        self.metrics.curve_window = list(state.get("curve_window", []))
-        self.metrics.summaries = [RoundSummary(**s) for s in state["summaries"]]
-        self.skipped = list(state.get("skipped", []))
-        set_rng_state(state["rng"])
+        cfg = self.config
+        state = read_last(self.checkpoint_path, trust or cfg.trust_checkpoint, cfg.spec, cfg.schedule,
+                          self._check_extra_state, self.init, cfg.init is not None)
+        self.position, self.skipped, self.init = restore_last(
+            state, network=self.module, optimizer=self.optimizer, scaler=self.scaler, average=self.ema,
+            metrics=self.metrics)
 
     # the loop -----------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
@@ -313,9 +238,7 @@ class Trainer:
 
     def weights_finite(self) -> bool:
         """Whether every parameter and buffer is finite (one device synchronisation)."""
-        models = (self.module,) if self.ema is None else (self.module, self.ema.module)
-        tensors = [t for m in models for t in (*m.parameters(), *m.buffers()) if t.is_floating_point()]
-        return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
+        return weights_finite(self.module, *((self.ema.module,) if self.ema is not None else ()))
 
     @property
     def constant(self) -> ConstantGuess | None:
@@ -381,8 +304,7 @@ class Trainer:
         cfg = self.config
         if self.writes:
             self.out.mkdir(parents=True, exist_ok=True)
-            remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "curve.csv", "learning_curve.png",
-                                          "summary.json", "schedule.yaml"))
+            remove_stale_temps(self.out, RUN_FILES)
         steps_per_epoch = self.steps_per_epoch
         rounds = cfg.schedule.rounds
         try:
@@ -468,23 +390,10 @@ class Trainer:
         if not self.weights_finite():
             raise TrainingError("non-finite weights at the end of training; final.pth not written")
         checksums = rank_checksums(self.module, self.config.world_size)
-        summary = {
-            "spec": self.config.spec.to_dict(),
-            "content_hash": self.config.spec.content_hash,
-            "rounds": [dataclasses.asdict(s) for s in self.metrics.summaries],
-            "global_steps": self.position.global_step,
-            "skipped_corrupt_samples": len(self.skipped),
-            "rank_weight_checksums": checksums,
-            "ranks_identical": len(set(checksums)) == 1,
-            "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
-            "constant_guess": dataclasses.asdict(self.constant) if self.constant is not None else None,
-            "init": self.init,
-            "weights": "moving average" if self.ema is not None else "last step",
-        }
+        summary = run_summary(spec=self.config.spec, metrics=self.metrics, position=self.position, skipped=self.skipped,
+                              checksums=checksums, final_path=self.out / "final.pth" if self.out is not None else None,
+                              constant=self.constant, init=self.init, averaged=self.ema is not None)
         if self.writes:
-            payload = {"state_dict": self.evaluated.state_dict(), "spec": self.config.spec.to_dict(),
-                       "summary": summary, **self._extra_state()}
-            atomic_save(self.out / "final.pth", lambda f: torch.save(payload, f))
-            atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+            write_final(self.out, self.evaluated, self.config.spec, summary, self._extra_state())
         return summary
 

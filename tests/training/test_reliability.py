@@ -14,7 +14,7 @@ import yaml
 import fadnet_nas
 from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
 from fadnet_nas.errors import DataError, OutputError, SpecError, TrainingError
-from fadnet_nas.training import trainer as trainer_module
+from fadnet_nas.training import run_checkpoint
 from fadnet_nas.training.schedule import load_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer
 
@@ -74,7 +74,7 @@ def test_a_full_disk_is_one_line_and_resume_never_repeats_a_metrics_row(tmp_path
     reference.run()
     expected_rows = list(csv.DictReader((tmp_path / "reference" / "metrics.csv").open()))
 
-    real_save, calls = trainer_module.atomic_save, []
+    real_save, calls = run_checkpoint.atomic_save, []
 
     def full_disk_on_the_third_save(path, write):
         calls.append(path)
@@ -82,7 +82,7 @@ def test_a_full_disk_is_one_line_and_resume_never_repeats_a_metrics_row(tmp_path
             raise OutputError(f"{path.parent}: cannot write {path.name} (No space left on device)")
         real_save(path, write)
 
-    monkeypatch.setattr(trainer_module, "atomic_save", full_disk_on_the_third_save)
+    monkeypatch.setattr(run_checkpoint, "atomic_save", full_disk_on_the_third_save)
     trainer = _trainer(tmp_path / "run")
     with pytest.raises(OutputError, match="No space left on device"):
         trainer.run()
