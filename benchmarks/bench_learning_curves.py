@@ -110,13 +110,13 @@ def _start_at_median(trainer: Trainer, train: SyntheticStereo, max_disp: float) 
     here, as an experiment, and not in the model."""
     samples = [train[i] for i in range(min(64, len(train)))]
     median = float(np.median(np.concatenate([s.disparity[s.valid & (s.disparity < max_disp)] for s in samples])))
-    for name, module in trainer.module.named_modules():
+    for name, module in trainer.network.named_modules():
         if name.startswith(("dispnetres.pred_res", "cunet.pred_flow")):
             torch.nn.init.zeros_(module.weight)
         if name.startswith("cunet.pred_flow"):
             module.bias = torch.nn.Parameter(torch.full((1,), median))
     schedule = trainer.config.schedule
-    trainer.optimizer = torch.optim.Adam(trainer.module.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas,
+    trainer.optimizer = torch.optim.Adam(trainer.network.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas,
                                          amsgrad=schedule.amsgrad)
 
 
@@ -166,7 +166,7 @@ def run_experiment(name: str, overrides: dict[str, Any], args: argparse.Namespac
     started = time.time()
     trainer.run()
     seconds = time.time() - started
-    final = evaluate(trainer.evaluated, val, "synthetic", "cpu", spec.max_disp)
+    final = evaluate(trainer.final_network, val, "synthetic", "cpu", spec.max_disp)
     curve = [{"step": p["global_step"], "round": p["round"], "train_epe": round(p["train_epe"], 4),
               "val_epe": round(p["val_epe"], 4)} for p in trainer.metrics.curve]
     rounds = [round(s.val_epe, 4) if s.val_epe is not None else None for s in trainer.metrics.summaries]

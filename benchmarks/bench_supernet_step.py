@@ -44,7 +44,7 @@ def trainer_for(settings: SupernetSettings, variant: str, train) -> SupernetTrai
     trainer = SupernetTrainer(config, train, None, settings.base, list(settings.pairs), settings.sandwich)
     if kernel == "fused":
         old = trainer.optimizer
-        trainer.optimizer = torch.optim.Adam(trainer.module.parameters(), lr=old.param_groups[0]["lr"],
+        trainer.optimizer = torch.optim.Adam(trainer.network.parameters(), lr=old.param_groups[0]["lr"],
                                              betas=old.param_groups[0]["betas"], amsgrad=old.param_groups[0]["amsgrad"],
                                              fused=True)
     return trainer

@@ -65,11 +65,11 @@ def main() -> None:
     def curve_point() -> None:
         point()
         if trainer.position.global_step >= args.from_step:
-            # the curve point scored the average (trainer.evaluated); trainer.module holds the raw weights
-            rows.append({"step": trainer.position.global_step, "raw": ratio(trainer.module, False),
-                         "raw_precise_bn": ratio(trainer.module, True),
+            # the curve point scored the average (trainer.final_network); trainer.network holds the raw weights
+            rows.append({"step": trainer.position.global_step, "raw": ratio(trainer.network, False),
+                         "raw_precise_bn": ratio(trainer.network, True),
                          "average": round(trainer.metrics.curve[-1]["val_epe"] / floor.epe, 3),
-                         "average_precise_bn": ratio(trainer.evaluated, True)})
+                         "average_precise_bn": ratio(trainer.final_network, True)})
             print(rows[-1], flush=True)
 
     trainer._curve_point = curve_point

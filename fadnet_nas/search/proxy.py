@@ -70,7 +70,7 @@ def proxy_model(spec: Spec, config: ProxyConfig, train=None, progress: bool = Fa
                                data_name=config.data.split(":")[0])
     trainer = Trainer(train_config, train, None)
     trainer.run()
-    return trainer.evaluated.eval()
+    return trainer.final_network.eval()
 
 
 def proxy_epe(spec: Spec, config: ProxyConfig, precision: str = "fp32") -> float:

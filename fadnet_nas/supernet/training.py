@@ -65,10 +65,14 @@ class Sandwich:
 
 
 class SupernetTrainer(Trainer):
-    """A :class:`Trainer` whose model is a :class:`Supernet` trained with the sandwich rule.
+    """A :class:`Trainer` whose network is a :class:`Supernet` trained with the sandwich rule.
 
     ``config.spec`` must be the supernet's widest spec (``Supernet(base, pairs).spec``).
     """
+
+    #: trains eagerly whatever the backend: each step runs the forward at several subnets' ratios, and each
+    #: covered pair would be a compile
+    compiles = False
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None, base: Spec,
                  pairs: list[Pair], sandwich: Sandwich, input_scaling: float = 0.0, calibration: int = 4) -> None:
@@ -78,11 +82,11 @@ class SupernetTrainer(Trainer):
         self.calibration_count = calibration
         self._calibration: list | None = None
         super().__init__(config, train_data, val_data)
-        if self.module.spec.content_hash != config.spec.content_hash:
-            raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.module.spec.name}, not the "
+        if self.network.spec.content_hash != config.spec.content_hash:
+            raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.network.spec.name}, not the "
                                 f"configured spec {config.spec.name}")
 
-    def _build_model(self) -> Supernet:
+    def _build_network(self) -> Supernet:
         return Supernet(self.base, self.pairs, self.input_scaling)
 
     def _extra_state(self) -> dict[str, Any]:
@@ -97,16 +101,16 @@ class SupernetTrainer(Trainer):
     @property
     def validation_pair(self) -> Pair:
         """The subnet the supernet's own validation scores: the full width, or the maximal pair of largest E x D."""
-        if self.sandwich.upper == "widest" or self.module.largest in self.pairs:
-            return self.module.largest
-        return max(self.module.maximal, key=lambda p: (p[0] * p[1], p))
+        if self.sandwich.upper == "widest" or self.network.largest in self.pairs:
+            return self.network.largest
+        return max(self.network.maximal, key=lambda p: (p[0] * p[1], p))
 
     def subnets_at(self, round_index: int, epoch: int, step: int, global_step: int | None = None) -> list[Pair]:
         """The subnets of one step: largest, smallest, then the random ones (no repeats); in the warm-up the largest alone."""
-        largest, smallest = self.module.largest, self.module.smallest
+        largest, smallest = self.network.largest, self.network.smallest
         rng = np.random.default_rng(mix_seed(self.config.seed, round_index, epoch, step, 0x5A4D))
         if self.sandwich.upper == "maximal":
-            maximal = self.module.maximal
+            maximal = self.network.maximal
             largest = maximal[int(rng.integers(len(maximal)))]
         if self.sandwich.warmup and global_step is not None and global_step < round(self.sandwich.warmup * self.total_steps):
             return [largest]
@@ -117,21 +121,20 @@ class SupernetTrainer(Trainer):
             chosen += [others[i] for i in sorted(rng.choice(len(others), size=count, replace=False))]
         return chosen
 
-    def validation_model(self) -> torch.nn.Module:
+    def validation_network(self) -> torch.nn.Module:
+        """The :attr:`validation_pair` of the final network: the supernet itself at its full width, else that subnet
+        extracted, its BN statistics recalibrated on training batches."""
         pair = self.validation_pair
-        if pair == self.module.largest:
-            return super().validation_model()
-        model = self.evaluated.extract(*pair)
+        if pair == self.network.largest:
+            return super().validation_network()
+        model = self.final_network.extract(*pair)
         if self._calibration is None:
             cfg = self.config
             self._calibration = calibration_batches(self.train_data, cfg.crop_size, self.calibration_count, cfg.batch_size, cfg.seed)
         return recalibrate_bn(model, self._calibration, self.device).eval()
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
-        left = batch["left"].to(self.device, non_blocking=True)
-        right = batch["right"].to(self.device, non_blocking=True)
-        gt = batch["disparity"].to(self.device, non_blocking=True)
-        valid = batch["valid"].to(self.device, non_blocking=True)
+        left, right, gt, valid = self._on_device(batch)
         max_disp = self.config.spec.max_disp
         p = self.position
         subnets = self.subnets_at(p.round, p.epoch, p.step, p.global_step)
@@ -141,10 +144,10 @@ class SupernetTrainer(Trainer):
         for i, pair in enumerate(subnets):
             last = i == len(subnets) - 1
             # DDP: gradients are averaged across ranks once, after the last subnet's backward
-            sync = self.model.no_sync() if (self.model is not self.module and not last) else contextlib.nullcontext()
-            with sync:
+            defer_sync = self.config.world_size > 1 and not last
+            with self.forward_model.no_sync() if defer_sync else contextlib.nullcontext():
                 with torch.autocast(self.device.type, enabled=self.amp):
-                    outputs = self.model(left, right, ratios=pair, return_correlation=bool(matching))
+                    outputs = self.forward_model(left, right, ratios=pair, return_correlation=bool(matching))
                 initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
                 if teacher is not None and self.sandwich.distill > 0:
                     target, ok = teacher

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -50,9 +51,17 @@ TRAINING_REVISION = 4
 class Trainer:
     """Runs the schedule on ``train_data`` and validates on ``val_data`` after every epoch.
 
+    :attr:`network` is the network trained; :attr:`average` the moving average of its weights (where
+    the schedule keeps one); :attr:`final_network` the one of the two that validation, the learning
+    curve and ``final.pth`` use.
+
     >>> # Trainer(config, build_dataset("synthetic", "train"), build_dataset("synthetic", "val",
     >>> #         EvalTransform())).run()
     """
+
+    #: whether the compiled backend compiles :attr:`forward_model` (a subclass whose step calls it with other
+    #: arguments each time, as a supernet's subnets, trains eagerly)
+    compiles = True
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None) -> None:
         self.config = config
@@ -61,35 +70,35 @@ class Trainer:
         # the initial weights are a function of the seed alone, whatever ran before in the process
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.model = self._build_model()
+            network = self._build_network()
         #: the checkpoint the run started from, ``{"path", "sha256"}``; None: the seed's random weights
         self.init: dict[str, str] | None = None
         if config.init is not None:
-            self.init = load_init(self.model, config.init, config.spec, config.trust_checkpoint)
-        self.model = self.model.to(self.device)
-        self.module = self.model
+            self.init = load_init(network, config.init, config.spec, config.trust_checkpoint)
+        #: the network being trained (never wrapped: DDP and ``torch.compile`` wrap :attr:`forward_model`)
+        self.network = network.to(self.device)
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
-        layout = training_layout(self.module, self.device, config.channels_last)
-        self.module.inference_memory_format = self.module.training_memory_format = layout
-        self.module.set_memory_format(layout)  # before the optimizer and the average take their tensors
+        layout = training_layout(self.network, self.device, config.channels_last)
+        self.network.inference_memory_format = self.network.training_memory_format = layout
+        self.network.set_memory_format(layout)  # before the optimizer and the average take their tensors
+        forward: torch.nn.Module = self.network
         if config.world_size > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
-            self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+            forward = torch.nn.parallel.DistributedDataParallel(forward, device_ids=ids)
         if config.train_backend not in TRAIN_BACKENDS:
             raise TrainingError(f"train backend {config.train_backend!r} is not one of {', '.join(TRAIN_BACKENDS)}")
-        #: what the training step calls: the model, or its compiled forward
-        self.forward_model = torch.compile(self.model) if config.train_backend == "compiled" else self.model
+        #: what the training step calls forward (and backward) through: :attr:`network`, in DDP under DDP (which
+        #: averages the gradients), through ``torch.compile`` with the compiled backend where the trainer compiles
+        self.forward_model = torch.compile(forward) if config.train_backend == "compiled" and self.compiles else forward
         schedule = config.schedule
-        self.optimizer = make_optimizer(self.module, schedule, self.device)
+        self.optimizer = make_optimizer(self.network, schedule, self.device)
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
-        #: the moving average of the weights and BN statistics (schedule.ema), or None; see :attr:`evaluated`
-        self.ema = WeightAverage(self.module, schedule.ema, schedule.ema_warmup) if schedule.ema is not None else None
+        #: the moving average of the weights and BN statistics (``schedule.ema``), or None; see :attr:`final_network`
+        self.average = (WeightAverage(self.network, schedule.ema, schedule.ema_warmup)
+                        if schedule.ema is not None else None)
         # CUDA autocasts to fp16, which needs loss scaling; the CPU autocasts to bf16, which does not
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp and self.device.type == "cuda")
         self.position = Position()
-        self._constant: ConstantGuess | None = None
-        self._curve_data: list[Any] | None = None
-        self.skipped: list[str] = []
         self.main = config.rank == 0
         self.out = Path(config.out_dir) if config.out_dir is not None else None
         #: whether this process writes the run folder (rank 0 of a run that has one)
@@ -97,22 +106,32 @@ class Trainer:
         #: epoch rows, learning-curve points and round summaries (written into the run folder by the writing rank)
         self.metrics = MetricsLog(self.out if self.writes else None, f"{config.spec.name} on {config.data_name}",
                                   len(schedule.rounds))
+        self._constant: ConstantGuess | None = None
+        self._curve_data: list[Any] | None = None
+        self.skipped: list[str] = []
         #: set by :meth:`request_stop` (a SIGINT handler): checkpoint and stop after the current step
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
 
     @property
-    def evaluated(self) -> torch.nn.Module:
-        """The weights validation, the learning curve and ``final.pth`` use: the moving average, if any."""
-        return self.ema.module if self.ema is not None else self.module
+    def final_network(self) -> torch.nn.Module:
+        """The weights validation, the learning curve and ``final.pth`` use: :attr:`average`'s, if any, else
+        :attr:`network`."""
+        return self.average.module if self.average is not None else self.network
 
-    def _build_model(self) -> torch.nn.Module:
+    @property
+    def evaluated(self) -> torch.nn.Module:
+        """Deprecated: :attr:`final_network`."""
+        warnings.warn("Trainer.evaluated is deprecated; use Trainer.final_network", DeprecationWarning, stacklevel=2)
+        return self.final_network
+
+    def _build_network(self) -> torch.nn.Module:
         """The network this run trains (a subclass trains a supernet)."""
         return build_model(self.config.spec)
 
     def _extra_state(self) -> dict[str, Any]:
-        """More entries for ``last.pth`` (a subclass's own settings, checked on resume)."""
+        """More entries for ``last.pth`` and ``final.pth`` (a subclass's own settings, checked on resume)."""
         return {}
 
     def _check_extra_state(self, state: dict[str, Any]) -> None:
@@ -160,8 +179,8 @@ class Trainer:
         """Write ``last.pth`` (and the metrics files); weights that are not finite are never saved."""
         if not self.writes:
             return
-        save_last(self.checkpoint_path, network=self.module, optimizer=self.optimizer, scaler=self.scaler,
-                  average=self.ema, position=self.position, spec=self.config.spec, schedule=self.config.schedule,
+        save_last(self.checkpoint_path, network=self.network, optimizer=self.optimizer, scaler=self.scaler,
+                  average=self.average, position=self.position, spec=self.config.spec, schedule=self.config.schedule,
                   metrics=self.metrics, skipped=self.skipped, extra=self._extra_state(), init=self.init)
         self.metrics.write(lambda: self.constant)
 
@@ -177,7 +196,7 @@ class Trainer:
         state = read_last(self.checkpoint_path, trust or cfg.trust_checkpoint, cfg.spec, cfg.schedule,
                           self._check_extra_state, self.init, cfg.init is not None)
         self.position, self.skipped, self.init = restore_last(
-            state, network=self.module, optimizer=self.optimizer, scaler=self.scaler, average=self.ema,
+            state, network=self.network, optimizer=self.optimizer, scaler=self.scaler, average=self.average,
             metrics=self.metrics)
 
     # the loop -----------------------------------------------------------------------------
@@ -186,11 +205,13 @@ class Trainer:
         return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
                             pin_memory=self.device.type == "cuda")
 
+    def _on_device(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """A batch's left and right views, ground-truth disparity and validity mask, on the run's device."""
+        return tuple(batch[key].to(self.device, non_blocking=True) for key in ("left", "right", "disparity", "valid"))
+
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
-        left = batch["left"].to(self.device, non_blocking=True)
-        right = batch["right"].to(self.device, non_blocking=True)
-        gt = batch["disparity"].to(self.device, non_blocking=True)
-        valid = batch["valid"].to(self.device, non_blocking=True)
+        """Forward, loss and backward of ``batch``, then the update; returns the loss and the train EPE."""
+        left, right, gt, valid = self._on_device(batch)
         self.optimizer.zero_grad(set_to_none=True)
         matching = self.matching_weight
         with torch.autocast(self.device.type, enabled=self.amp):
@@ -232,13 +253,13 @@ class Trainer:
         self.updating = True  # until the position moves past this step (see request_stop)
         if self.config.grad_clip is not None:
             self.scaler.unscale_(self.optimizer)
-            torch.nn.utils.clip_grad_norm_(self.module.parameters(), self.config.grad_clip)
+            torch.nn.utils.clip_grad_norm_(self.network.parameters(), self.config.grad_clip)
         self.scaler.step(self.optimizer)
         self.scaler.update()
 
     def weights_finite(self) -> bool:
         """Whether every parameter and buffer is finite (one device synchronisation)."""
-        return weights_finite(self.module, *((self.ema.module,) if self.ema is not None else ()))
+        return weights_finite(self.network, *((self.average.module,) if self.average is not None else ()))
 
     @property
     def constant(self) -> ConstantGuess | None:
@@ -277,17 +298,24 @@ class Trainer:
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:
-            val_epe = evaluate(self.validation_model(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
+            val_epe = evaluate(self.validation_network(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
         self.metrics.add_curve_point(self.position.global_step, self.position.round + 1, val_epe)
 
+    def validation_network(self) -> torch.nn.Module:
+        """The network each epoch's validation and the learning curve score: :attr:`final_network` (a supernet
+        scores a subnet of it)."""
+        return self.final_network
+
     def validation_model(self) -> torch.nn.Module:
-        """The model each epoch's validation and the learning curve score (the evaluated weights)."""
-        return self.evaluated
+        """Deprecated: :meth:`validation_network`."""
+        warnings.warn("Trainer.validation_model is deprecated; use Trainer.validation_network", DeprecationWarning,
+                      stacklevel=2)
+        return self.validation_network()
 
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        result = evaluate(self.validation_model(), self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
+        result = evaluate(self.validation_network(), self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
                           max_samples=self.config.val_samples)
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
@@ -329,7 +357,7 @@ class Trainer:
         val: EvaluationResult | None = None
         every = self.curve_interval()
         for _ in range(p.epoch, epochs):
-            self.module.train()
+            self.network.train()
             bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
                        desc=f"round {p.round + 1}/{len(rounds)} epoch {p.epoch + 1}/{epochs}", dynamic_ncols=True)
             for batch in self._loader(p.round, p.epoch, steps, p.step):
@@ -341,8 +369,8 @@ class Trainer:
                     group["lr"] = lr
                 if "left" in batch:
                     loss, epe_value = self._train_step(batch, spec_round.weights)
-                    if self.ema is not None:
-                        self.ema.update_parameters(self.module)
+                    if self.average is not None:
+                        self.average.update_parameters(self.network)
                     losses.append(loss)
                     epes.append(epe_value)
                     self.metrics.curve_window.append(epe_value)
@@ -389,11 +417,11 @@ class Trainer:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
         if not self.weights_finite():
             raise TrainingError("non-finite weights at the end of training; final.pth not written")
-        checksums = rank_checksums(self.module, self.config.world_size)
+        checksums = rank_checksums(self.network, self.config.world_size)
         summary = run_summary(spec=self.config.spec, metrics=self.metrics, position=self.position, skipped=self.skipped,
                               checksums=checksums, final_path=self.out / "final.pth" if self.out is not None else None,
-                              constant=self.constant, init=self.init, averaged=self.ema is not None)
+                              constant=self.constant, init=self.init, averaged=self.average is not None)
         if self.writes:
-            write_final(self.out, self.evaluated, self.config.spec, summary, self._extra_state())
+            write_final(self.out, self.final_network, self.config.spec, summary, self._extra_state())
         return summary
 

@@ -43,7 +43,7 @@ def _rank(rank: int, folder: str) -> None:
             shard = [index for index, _ in trainer._loader(0, 0, 1, 0).dataset.items]  # the first step's samples
             trainer.run()
             summary = trainer.finish()
-            torch.save({"state_dict": trainer.module.state_dict(), "ranks_identical": summary["ranks_identical"],
+            torch.save({"state_dict": trainer.network.state_dict(), "ranks_identical": summary["ranks_identical"],
                         "steps": trainer.position.global_step, "shard": shard}, f"{folder}/rank{rank}-{samples}.pt")
     finally:
         dist.destroy_process_group()
@@ -61,9 +61,9 @@ def test_two_ranks_end_identical_and_equal_to_one_process(tmp_path):
     torch.set_num_threads(1)
     try:
         alone = _trainer(0, 1)
-        initial = {k: v.clone() for k, v in alone.module.state_dict().items()}
+        initial = {k: v.clone() for k, v in alone.network.state_dict().items()}
         alone.run()
-        reference = alone.module.state_dict()
+        reference = alone.network.state_dict()
     finally:
         torch.set_num_threads(threads)
     assert ranks[0]["steps"] == ranks[1]["steps"] == alone.position.global_step >= 2

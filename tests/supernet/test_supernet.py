@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -183,17 +184,24 @@ def test_upper_maximal_trains_covered_pairs_only_and_validates_a_recalibrated_ma
                                 calibration_batches=1, batch_size=2, sandwich=Sandwich(random_subnets=0, upper="maximal"))
     trainer = _trainer(settings, tmp_path / "m")
     trainer.calibration_count = 1
-    assert trainer.module.largest == (2, 2) and trainer.module.maximal == [(1, 2), (2, 1)]
+    assert trainer.network.largest == (2, 2) and trainer.network.maximal == [(1, 2), (2, 1)]
     draws = [trainer.subnets_at(0, 0, step) for step in range(20)]
     assert {d[0] for d in draws} == {(1, 2), (2, 1)} and all(d[1] == (1, 1) for d in draws)
     assert all(pair in settings.pairs for d in draws for pair in d)  # never the uncovered full width
     assert trainer.validation_pair == (2, 1)
     trainer.run()
-    model = trainer.validation_model()
+    model = trainer.validation_network()
     assert model.spec.encoder_ratio == 2 and model.spec.decoder_ratio == 1 and not model.training
     assert math.isfinite(trainer.validate().all.epe)
     with pytest.raises(fadnet_nas.FadnetError, match="upper"):
         Sandwich(upper="largest")
+
+
+def test_a_supernet_trains_eagerly_whatever_the_backend(tmp_path):
+    trainer = _trainer(_tiny(tmp_path, steps=4), tmp_path / "s")
+    compiled = SupernetTrainer(dataclasses.replace(trainer.config, train_backend="compiled"), trainer.train_data, None,
+                               trainer.base, trainer.pairs, trainer.sandwich)
+    assert compiled.forward_model is compiled.network  # each subnet's ratios would be a compile of their own
 
 
 def test_a_resumed_supernet_training_equals_an_uninterrupted_one(tmp_path):
@@ -213,7 +221,7 @@ def test_a_resumed_supernet_training_equals_an_uninterrupted_one(tmp_path):
     resumed.resume()
     assert resumed.position.round == 2
     resumed.run()
-    assert weights_checksum(resumed.module) == weights_checksum(whole.module)
+    assert weights_checksum(resumed.network) == weights_checksum(whole.network)
     other = _trainer(SupernetSettings(**{**settings.__dict__, "sandwich": Sandwich(2)}), tmp_path / "stopped")
     with pytest.raises(fadnet_nas.errors.TrainingError, match="not a checkpoint of this supernet"):
         other.resume()
@@ -302,7 +310,7 @@ def test_bf16_autocast_is_its_own_supernet_and_a_manifest_without_it_reads_as_th
     trainer = _trainer(bf16, None)
     batch = next(iter(trainer._loader(0, 0, 1, 0)))
     seen = []
-    hook = trainer.module.register_forward_hook(lambda m, a, out: seen.append(torch.is_autocast_enabled("cpu")))
+    hook = trainer.network.register_forward_hook(lambda m, a, out: seen.append(torch.is_autocast_enabled("cpu")))
     loss, epe = trainer._train_step(batch, trainer.config.schedule.rounds[0].weights)
     hook.remove()
     assert seen == [True] * 3 and math.isfinite(loss) and math.isfinite(epe)  # largest, smallest, one random
@@ -332,7 +340,7 @@ def test_grad_clip_bounds_the_norm_the_optimizer_sees_and_is_part_of_the_superne
         step = trainer.optimizer.step
 
         def record(*args, trainer=trainer, step=step, name=name, **kwargs):
-            grads = [q.grad for q in trainer.module.parameters() if q.grad is not None]
+            grads = [q.grad for q in trainer.network.parameters() if q.grad is not None]
             norms[name] = float(torch.nn.utils.get_total_norm(grads))
             return step(*args, **kwargs)
 

@@ -59,9 +59,9 @@ def run_train(capsys):
 def test_the_model_starts_from_the_init_weights_not_the_seeds(tmp_path, layout):
     path = _weights_file(tmp_path / "w.pth", layout=layout)
     expected = _state(path)
-    seeded = _trainer(None).module.state_dict()
+    seeded = _trainer(None).network.state_dict()
     started = _trainer(None, init=path)
-    got = started.module.state_dict()
+    got = started.network.state_dict()
     assert all(torch.equal(got[k], expected[k]) for k in expected)
     assert not all(torch.equal(got[k], seeded[k]) for k in expected)  # the check above can tell the two apart
     assert started.init == {"path": str(path), "sha256": file_digest(path)}
@@ -95,7 +95,7 @@ def test_cli_trains_from_the_init_weights_and_records_them(tmp_path, run_train):
 
     for name in ("final.pth", "last.pth"):  # a run's own files start another run
         trained = _state(run / name)
-        started = _trainer(None, init=run / name).module.state_dict()
+        started = _trainer(None, init=run / name).network.state_dict()
         assert all(torch.equal(started[k], trained[k]) for k in trained), name
 
 
@@ -131,7 +131,7 @@ def test_a_run_started_from_init_resumes_exactly(tmp_path):
     init = _weights_file(tmp_path / "w.pth")
     reference = _trainer(tmp_path / "reference", init=init)
     reference.run()
-    expected = {k: v.clone() for k, v in reference.module.state_dict().items()}
+    expected = {k: v.clone() for k, v in reference.network.state_dict().items()}
 
     interrupted = _trainer(tmp_path / "run", init=init)
     stop_after_updates(interrupted, 2)
@@ -142,7 +142,7 @@ def test_a_run_started_from_init_resumes_exactly(tmp_path):
     resumed.resume()
     assert resumed.init == reference.init
     resumed.run()
-    got = resumed.module.state_dict()
+    got = resumed.network.state_dict()
     for name, tensor in expected.items():
         assert torch.equal(tensor, got[name]), name
     assert resumed.finish()["init"] == reference.init

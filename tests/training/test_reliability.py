@@ -35,7 +35,7 @@ def _trainer(out, steps: int = 3, val=None) -> Trainer:
 
 
 def _final_weights(trainer: Trainer) -> dict[str, torch.Tensor]:
-    return {k: v.clone() for k, v in trainer.module.state_dict().items()}
+    return {k: v.clone() for k, v in trainer.network.state_dict().items()}
 
 
 def test_two_ctrl_c_inside_an_update_still_resume_exactly(tmp_path):
@@ -124,7 +124,7 @@ def test_weights_that_turn_non_finite_stop_the_run_before_anything_is_saved(tmp_
         result = step(*args, **kwargs)
         if trainer.position.global_step + 1 == when:
             with torch.no_grad():
-                trainer.module.cunet.pred_flow0.weight.fill_(float("inf"))
+                trainer.network.cunet.pred_flow0.weight.fill_(float("inf"))
         return result
 
     trainer.optimizer.step = diverging_step
@@ -196,7 +196,7 @@ def test_validation_data_that_fails_keeps_the_training_so_far(tmp_path, curve):
 def test_a_stop_before_the_first_checkpoint_names_none(tmp_path):
     trainer = _trainer(tmp_path / "run")
     with torch.no_grad():
-        trainer.module.cunet.pred_flow0.weight.fill_(float("nan"))
+        trainer.network.cunet.pred_flow0.weight.fill_(float("nan"))
     with pytest.raises(TrainingError, match=r"non-finite loss .* at round 1, epoch 1, step 1; stopped, no checkpoint "
                                             r"was saved yet$"):
         trainer.run()
@@ -340,7 +340,7 @@ def test_a_run_stopped_at_a_round_boundary_resumes_exactly_with_the_reset(tmp_pa
     resumed = trainer(tmp_path / "run")
     resumed.resume()
     resumed.run()
-    got = resumed.module.state_dict()
+    got = resumed.network.state_dict()
     for name, tensor in _final_weights(reference).items():
         assert torch.equal(tensor, got[name]), name
 

@@ -53,7 +53,7 @@ def test_last_pth_holds_the_format_1_keys_in_their_order(tmp_path):
 def test_a_format_1_last_pth_spelled_out_key_by_key_resumes_exactly(tmp_path):
     reference = Trainer(_config(tmp_path / "reference"), _data(), None)
     reference.run()
-    expected = {k: v.clone() for k, v in reference.module.state_dict().items()}
+    expected = {k: v.clone() for k, v in reference.network.state_dict().items()}
 
     stopped = Trainer(_config(tmp_path / "run"), _data(), None)
 
@@ -67,10 +67,10 @@ def test_a_format_1_last_pth_spelled_out_key_by_key_resumes_exactly(tmp_path):
     p, log = stopped.position, stopped.metrics
     torch.save({
         "format": "fadnet_nas.train/1",
-        "state_dict": stopped.module.state_dict(),
+        "state_dict": stopped.network.state_dict(),
         "optimizer": stopped.optimizer.state_dict(),
         "scaler": stopped.scaler.state_dict(),
-        "ema": stopped.ema.state_dict(),
+        "ema": stopped.average.state_dict(),
         "position": {"round": p.round, "epoch": p.epoch, "step": p.step, "global_step": p.global_step},
         "rng": rng_state(),
         "spec": SPEC.to_dict(),
@@ -87,7 +87,7 @@ def test_a_format_1_last_pth_spelled_out_key_by_key_resumes_exactly(tmp_path):
     resumed.resume()
     assert resumed.position.global_step == 6 and len(resumed.metrics.summaries) == 2
     resumed.run()
-    got = resumed.module.state_dict()
+    got = resumed.network.state_dict()
     assert all(torch.equal(expected[k], got[k]) for k in expected)
     untimed = [[{k: None if v != v else v for k, v in row.items() if k != "time"} for row in t.metrics.history]
                for t in (reference, resumed)]  # (NaN, where there is no validation, as None: NaN != NaN)

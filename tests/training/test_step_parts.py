@@ -164,14 +164,14 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
                          train_backend="compiled")
     trainer = Trainer(config, data, None)
     batch = next(iter(trainer._loader(0, 0, 1, 0)))
-    trainer.module.train()
+    trainer.network.train()
     results = []
-    for forward in (trainer.model, trainer.forward_model):  # eager, then compiled, on the same weights and batch
+    for forward in (trainer.network, trainer.forward_model):  # eager, then compiled, on the same weights and batch
         trainer.optimizer.zero_grad(set_to_none=True)
         initial, final = forward(batch["left"], batch["right"])
         loss = fadnet_loss(initial, final, batch["disparity"], batch["valid"], (1.0,) * 7, 192)
         loss.backward()
-        results.append((loss.detach(), {n: p.grad.detach().clone() for n, p in trainer.module.named_parameters()}))
+        results.append((loss.detach(), {n: p.grad.detach().clone() for n, p in trainer.network.named_parameters()}))
     (eager_loss, eager_grads), (compiled_loss, compiled_grads) = results
     assert compiled_loss.item() == pytest.approx(eager_loss.item(), rel=1e-5)
     # against the largest gradient (a bias ahead of a BN has a gradient of rounding noise only, in both): Inductor's

@@ -180,7 +180,7 @@ def test_a_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
     def poison(t: Trainer) -> None:
         if t.position.round == 1:
             with torch.no_grad():
-                t.module.cunet.pred_flow0.weight.fill_(float("nan"))
+                t.network.cunet.pred_flow0.weight.fill_(float("nan"))
 
     with pytest.raises(TrainingError, match="non-finite loss .* at round 2, epoch 1, step 1; stopped, the last good checkpoint is"):
         trainer.run(on_epoch_end=poison)
@@ -227,9 +227,9 @@ def test_two_process_ddp_ends_with_identical_weights(tmp_path):
 def test_initial_weights_depend_on_the_seed_only(tmp_path):
     # regression: search proxies trained in one process started from different weights
     data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(64, 128))
-    first = _trainer(tmp_path, data).module.state_dict()
+    first = _trainer(tmp_path, data).network.state_dict()
     torch.rand(1000)  # whatever else consumed random numbers in between
-    second = _trainer(tmp_path, data).module.state_dict()
+    second = _trainer(tmp_path, data).network.state_dict()
     assert all(torch.equal(first[k], second[k]) for k in first)
 
 
@@ -286,4 +286,8 @@ def test_a_moving_average_of_the_weights_is_validated_saved_and_resumed(tmp_path
     assert len(moved) > len(final) // 2  # the average lags the last step's weights
     without = dataclasses.replace(schedule.with_length(steps=2), ema=None)
     plain = Trainer(dataclasses.replace(trainer.config, schedule=without, out_dir=tmp_path / "plain"), data, None)
-    assert plain.ema is None and plain.evaluated is plain.module
+    assert plain.average is None and plain.final_network is plain.network
+    with pytest.warns(DeprecationWarning, match="use Trainer.final_network"):  # the names of before issue 30
+        assert plain.evaluated is plain.final_network
+    with pytest.warns(DeprecationWarning, match="use Trainer.validation_network"):
+        assert plain.validation_model() is plain.network
