@@ -98,11 +98,11 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
     if patch.get("reset"):
         run_round = trainer_module.Trainer._run_round
 
-        def fresh_state_each_round(self, rounds, steps_per_epoch, on_epoch_end):
+        def fresh_state_each_round(self, on_epoch_end):
             p = self.position
             if p.round > 0 and p.epoch == 0 and p.step == 0:
                 self.optimizer.state.clear()
-            return run_round(self, rounds, steps_per_epoch, on_epoch_end)
+            return run_round(self, on_epoch_end)
 
         trainer_module.Trainer._run_round = fresh_state_each_round
     point = trainer_module.Trainer._curve_point

@@ -212,7 +212,7 @@ FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
 #: ``--flag`` strings the library may hold: not options of ours (module -> strings, and why)
 FOREIGN_FLAGS = {
     "fadnet_nas.deploy.kernels": {"--version"},  # asks the C++ compiler its version
-    # the trainer is being split (issue 30's Trainer point, another branch); its stop message moves with it
+    # a stop on validation data that fails says how to go on (the split of issue 30 kept its words)
     "fadnet_nas.training.trainer": {"--resume"},
 }
 

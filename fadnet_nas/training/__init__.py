@@ -1,15 +1,15 @@
 """Training any spec: the multi-scale loss, the four-round schedule, the trainer (resume, DDP).
 
-- :mod:`.losses`   — the FADNet++ multi-scale loss on both networks' seven outputs;
-- :mod:`.schedule` — the four rounds (loss weights, length, learning rate) as a YAML-able object;
-- :mod:`.batches`  — the samples and augmentation of every step, as functions of its position;
-- :mod:`.state`    — what a run records of its init file, random state and weights (checksum);
-- :mod:`.config`   — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
-- :mod:`.trainer`  — the loop: atomic checkpoints, exact resume, DDP, NaN guard, moving average, curve;
+- :mod:`.losses`         — the FADNet++ multi-scale loss on both networks' seven outputs;
+- :mod:`.schedule`       — the four rounds (loss weights, length, learning rate) as a YAML-able object;
+- :mod:`.batches`        — the samples and augmentation of every step, as functions of its position;
+- :mod:`.state`          — what a run records of its init file, random state and weights (checksum);
+- :mod:`.config`         — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
+- :mod:`.trainer`        — the loop: rounds, epochs, steps, stop and exact resume, DDP, NaN guard, moving average;
 - :mod:`.run_checkpoint` — ``last.pth`` (its format), ``final.pth`` and ``summary.json``;
-- :mod:`.metrics_log` — epoch rows, curve points, their files (``metrics.csv``, ``curve.csv``, the picture),
+- :mod:`.metrics_log`    — epoch rows, curve points, their files (``metrics.csv``, ``curve.csv``, the picture),
   TensorBoard, the printed lines;
-- :mod:`.front`    — training every variant a study exported (its ``variants.json``), resumably.
+- :mod:`.front`          — training every variant a study exported (its ``variants.json``), resumably.
 """
 
 from .config import TRAIN_BACKENDS, TrainConfig

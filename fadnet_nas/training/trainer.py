@@ -23,6 +23,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +41,25 @@ from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .losses import fadnet_loss, matching_loss
 from .metrics_log import MetricsLog, RoundSummary, round_summary
 from .run_checkpoint import RUN_FILES, Position, last_good, read_last, restore_last, run_summary, save_last, weights_finite, write_final
+from .schedule import Round
 from .state import load_init, rank_checksums
 
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
 #: reused as if they were this code's.
 TRAINING_REVISION = 4
+
+
+@dataclass
+class _Round:
+    """The round being run: its schedule entry and length, and the losses and EPEs of this session's steps of it."""
+
+    schedule: Round
+    epochs: int
+    steps: int
+    started: float
+    losses: list[float] = field(default_factory=list)
+    epes: list[float] = field(default_factory=list)
 
 
 class Trainer:
@@ -137,7 +151,7 @@ class Trainer:
     def _check_extra_state(self, state: dict[str, Any]) -> None:
         """Raise :class:`TrainingError` if ``state`` (a ``last.pth``) was written by another kind of run."""
 
-    # checkpoints ---------------------------------------------------------------------------
+    # stopping and checkpoints (the format: run_checkpoint) -----------------------------------
     @property
     def checkpoint_path(self) -> Path | None:
         return self.out / "last.pth" if self.out is not None else None
@@ -199,7 +213,113 @@ class Trainer:
             state, network=self.network, optimizer=self.optimizer, scaler=self.scaler, average=self.average,
             metrics=self.metrics)
 
-    # the loop -----------------------------------------------------------------------------
+    def weights_finite(self) -> bool:
+        """Whether every parameter and buffer is finite (one device synchronisation)."""
+        return weights_finite(self.network, *((self.average.module,) if self.average is not None else ()))
+
+    # the loop ------------------------------------------------------------------------------
+    def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
+        """Train from the current position to the end of the schedule (with autograd on, whatever the caller set)."""
+        with torch.enable_grad():
+            return self._run(on_epoch_end)
+
+    def _run(self, on_epoch_end: Callable[[Trainer], None] | None) -> list[RoundSummary]:
+        if self.writes:
+            self.out.mkdir(parents=True, exist_ok=True)
+            remove_stale_temps(self.out, RUN_FILES)
+        try:
+            while self.position.round < len(self.config.schedule.rounds):
+                self._run_round(on_epoch_end)
+        except KeyboardInterrupt:
+            if not self.updating:  # never save weights whose step the position does not count yet
+                self.save()
+            raise
+        return self.metrics.summaries
+
+    def _run_round(self, on_epoch_end: Callable[[Trainer], None] | None) -> None:
+        """The current round's epochs from the current position, each validated, logged and saved."""
+        p = self.position
+        if self.config.schedule.reset_each_round and p.round > 0 and p.epoch == 0 and p.step == 0:
+            # a resumed run stopped at this boundary reaches here with the state it saved: the same reset
+            self.optimizer.state.clear()
+        schedule_round = self.config.schedule.rounds[p.round]
+        current = _Round(schedule_round, *schedule_round.length(self.steps_per_epoch), started=time.time())
+        every = self.curve_interval()
+        for _ in range(p.epoch, current.epochs):
+            self._run_epoch(current, every)
+            self._end_epoch(current)
+            self.save()
+            if on_epoch_end is not None:
+                on_epoch_end(self)
+
+    def _run_epoch(self, current: _Round, every: int) -> None:
+        """The steps of the current epoch from the current one, with a curve point every ``every`` steps."""
+        p = self.position
+        self.network.train()
+        bar = tqdm(total=current.steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
+                   desc=f"round {p.round + 1}/{len(self.config.schedule.rounds)} epoch {p.epoch + 1}/{current.epochs}",
+                   dynamic_ncols=True)
+        for batch in self._loader(p.round, p.epoch, current.steps, p.step):
+            self._step(batch, current, bar)
+            self._after_step(bar, every)
+        bar.close()
+
+    def _step(self, batch: dict, current: _Round, bar: tqdm) -> None:
+        """One step on ``batch``: its corrupt samples reported, the rate set, the update and the average's."""
+        p = self.position
+        for message in batch["corrupt"]:
+            self.skipped.append(message)
+            tqdm.write(f"warning: skipped corrupt sample ({len(self.skipped)} so far): {message}")
+        lr = current.schedule.lr_at(p.epoch, p.step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        if "left" in batch:  # else every sample of the batch was corrupt: the step is skipped, the position moves on
+            loss, epe = self._train_step(batch, current.schedule.weights)
+            if self.average is not None:
+                self.average.update_parameters(self.network)
+            current.losses.append(loss)
+            current.epes.append(epe)
+            self.metrics.curve_window.append(epe)
+            bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe:.2f}", lr=f"{lr:.1e}")
+
+    def _after_step(self, bar: tqdm, every: int) -> None:
+        """The position moved past the step; a curve point when one is due; a requested stop acted on."""
+        p = self.position
+        p.step += 1
+        p.global_step += 1
+        self.updating = False
+        bar.update(1)
+        if every and self.main and p.global_step % every == 0:
+            try:
+                self._curve_point()
+            except FadnetError as error:
+                raise self._keep_training(error) from None
+        if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
+            bar.close()
+            raise KeyboardInterrupt
+
+    def _end_epoch(self, current: _Round) -> None:
+        """The epoch's validation, row, line and TensorBoard scalars; the position moved to the next epoch or round."""
+        try:
+            val = self.validate()
+        except FadnetError as error:
+            raise self._keep_training(error) from None
+        p = self.position
+        constant = self.constant if val else None
+        row = self.metrics.add_epoch(p.round + 1, p.epoch + 1, p.global_step, current.losses, current.epes, val,
+                                     constant, current.schedule.lr_at(p.epoch, max(p.step - 1, 0)))
+        if self.main and self.config.report:  # every rank keeps the row; rank 0 prints it (and logs it, with a folder)
+            tqdm.write(MetricsLog.epoch_line(row, constant))
+        if self.writes:
+            self.metrics.to_tensorboard(row)
+        p.epoch += 1
+        p.step = 0
+        if p.epoch >= current.epochs:
+            self.metrics.summaries.append(round_summary(p.round + 1, current.losses, current.epes, val, current.started))
+            p.round += 1
+            p.epoch = 0
+
+    # one step ------------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
         """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
         return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
@@ -257,10 +377,7 @@ class Trainer:
         self.scaler.step(self.optimizer)
         self.scaler.update()
 
-    def weights_finite(self) -> bool:
-        """Whether every parameter and buffer is finite (one device synchronisation)."""
-        return weights_finite(self.network, *((self.average.module,) if self.average is not None else ()))
-
+    # validation ----------------------------------------------------------------------------
     @property
     def constant(self) -> ConstantGuess | None:
         """The best constant guess on the validation pairs scored after every epoch (computed once)."""
@@ -298,7 +415,8 @@ class Trainer:
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:
-            val_epe = evaluate(self.validation_network(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
+            val_epe = evaluate(self.validation_network(), self._curve_data, cfg.data_name, self.device,
+                               cfg.spec.max_disp).all.epe
         self.metrics.add_curve_point(self.position.global_step, self.position.round + 1, val_epe)
 
     def validation_network(self) -> torch.nn.Module:
@@ -315,103 +433,13 @@ class Trainer:
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        result = evaluate(self.validation_network(), self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
-                          max_samples=self.config.val_samples)
+        result = evaluate(self.validation_network(), self.val_data, self.config.data_name, self.device,
+                          self.config.spec.max_disp, max_samples=self.config.val_samples)
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
                       else f"validation EPE is {result.all.epe}")
             raise TrainingError(f"{reason} at round {self.position.round + 1}, epoch {self.position.epoch + 1}")
         return result
-
-    def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
-        """Train from the current position to the end of the schedule (with autograd on, whatever the caller set)."""
-        with torch.enable_grad():
-            return self._run(on_epoch_end)
-
-    def _run(self, on_epoch_end: Callable[[Trainer], None] | None) -> list[RoundSummary]:
-        cfg = self.config
-        if self.writes:
-            self.out.mkdir(parents=True, exist_ok=True)
-            remove_stale_temps(self.out, RUN_FILES)
-        steps_per_epoch = self.steps_per_epoch
-        rounds = cfg.schedule.rounds
-        try:
-            while self.position.round < len(rounds):
-                self._run_round(rounds, steps_per_epoch, on_epoch_end)
-        except KeyboardInterrupt:
-            if not self.updating:  # never save weights whose step the position does not count yet
-                self.save()
-            raise
-        return self.metrics.summaries
-
-    def _run_round(self, rounds, steps_per_epoch: int, on_epoch_end) -> None:  # noqa: ANN001
-        p = self.position
-        spec_round = rounds[p.round]
-        epochs, steps = spec_round.length(steps_per_epoch)
-        if self.config.schedule.reset_each_round and p.round > 0 and p.epoch == 0 and p.step == 0:
-            # a resumed run stopped at this boundary reaches here with the state it saved: the same reset
-            self.optimizer.state.clear()
-        started = time.time()
-        losses: list[float] = []
-        epes: list[float] = []
-        val: EvaluationResult | None = None
-        every = self.curve_interval()
-        for _ in range(p.epoch, epochs):
-            self.network.train()
-            bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
-                       desc=f"round {p.round + 1}/{len(rounds)} epoch {p.epoch + 1}/{epochs}", dynamic_ncols=True)
-            for batch in self._loader(p.round, p.epoch, steps, p.step):
-                for message in batch["corrupt"]:
-                    self.skipped.append(message)
-                    tqdm.write(f"warning: skipped corrupt sample ({len(self.skipped)} so far): {message}")
-                lr = spec_round.lr_at(p.epoch, p.step)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = lr
-                if "left" in batch:
-                    loss, epe_value = self._train_step(batch, spec_round.weights)
-                    if self.average is not None:
-                        self.average.update_parameters(self.network)
-                    losses.append(loss)
-                    epes.append(epe_value)
-                    self.metrics.curve_window.append(epe_value)
-                    bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
-                p.step += 1
-                p.global_step += 1
-                self.updating = False
-                bar.update(1)
-                if every and self.main and p.global_step % every == 0:
-                    try:
-                        self._curve_point()
-                    except FadnetError as error:
-                        raise self._keep_training(error) from None
-                if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
-                    bar.close()
-                    raise KeyboardInterrupt
-            bar.close()
-            try:
-                val = self.validate()
-            except FadnetError as error:
-                raise self._keep_training(error) from None
-            self._log_epoch(losses, epes, val, spec_round.lr_at(p.epoch, max(p.step - 1, 0)))
-            p.epoch += 1
-            p.step = 0
-            if p.epoch >= epochs:
-                self.metrics.summaries.append(round_summary(p.round + 1, losses, epes, val, started))
-                p.round += 1
-                p.epoch = 0
-            self.save()
-            if on_epoch_end is not None:
-                on_epoch_end(self)
-
-    def _log_epoch(self, losses: list[float], epes: list[float], val: EvaluationResult | None, lr: float) -> None:
-        """The epoch's row (every rank keeps it), its line (rank 0, with ``report``) and TensorBoard scalars."""
-        p = self.position
-        constant = self.constant if val else None
-        row = self.metrics.add_epoch(p.round + 1, p.epoch + 1, p.global_step, losses, epes, val, constant, lr)
-        if self.main and self.config.report:
-            tqdm.write(MetricsLog.epoch_line(row, constant))
-        if self.writes:
-            self.metrics.to_tensorboard(row)
 
     def finish(self) -> dict[str, Any]:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
@@ -424,4 +452,3 @@ class Trainer:
         if self.writes:
             write_final(self.out, self.final_network, self.config.spec, summary, self._extra_state())
         return summary
-
