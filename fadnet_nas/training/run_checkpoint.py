@@ -2,8 +2,8 @@
 
 ``last.pth`` is written atomically after every epoch, on Ctrl-C and at the end, and never with weights
 that are not finite (the last good one stays). It is a dict of tensors and plain data saved with
-``torch.save`` (so ``weights_only`` loading reads it), tagged ``"format": "fadnet_nas.train/1"``, with these keys in
-this order:
+``torch.save`` (so ``weights_only`` loading reads it), tagged ``"format": "fadnet_nas.train/1"``, with
+these keys in this order:
 
 - ``format`` — :data:`FORMAT`;
 - ``state_dict`` — the trained network's weights (never DDP-wrapped: no ``module.`` prefix);
@@ -12,7 +12,8 @@ this order:
   schedule keeps one;
 - ``position`` — :class:`Position` as a dict: the next step to run;
 - ``rng`` — the global generators' states (:func:`~.state.rng_state`);
-- ``spec``, ``schedule`` — the network's spec and the schedule, as dicts; a resume must have the same;
+- ``spec``, ``schedule`` — the network's spec and the schedule, as dicts; a resume must have the same spec
+  (content hash) and the same rounds and average (:func:`read_last`);
 - ``history``, ``curve``, ``curve_window``, ``summaries`` — the :class:`~.metrics_log.MetricsLog`: epoch rows,
   curve points, the train EPEs since the last point, finished rounds' summaries (as dicts);
 - ``skipped`` — the messages of the corrupt samples skipped;
