@@ -1,57 +1,48 @@
-"""Training any spec with the four-round FADNet++ schedule; exact stop-and-resume.
+"""The training loop: any spec through the four-round FADNet++ schedule, with exact stop-and-resume.
 
-Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly
-the batches the uninterrupted run would have seen; RNG states are saved as well
-(:mod:`.state`), for anything that draws from the global generators.
+:class:`Trainer` runs rounds of epochs of steps (forward, loss, update, the moving average's update),
+learning-curve points between steps and a validation after every epoch, and saves after every epoch
+and on a stop (Ctrl-C: :meth:`Trainer.request_stop`). Its settings are a :class:`~.config.TrainConfig`;
+what it writes has its own modules: ``last.pth``, ``final.pth`` and ``summary.json``
+(:mod:`.run_checkpoint`), the metrics files and the printed lines (:mod:`.metrics_log`).
 
-A run starts from the seed's random weights or, with ``TrainConfig.init``, from the weights of a
-checkpoint of the same network; that file (path and SHA-256) is recorded in ``last.pth`` and
-``summary.json``, so a resumed run needs only ``last.pth``.
+Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly the
+batches the uninterrupted run would have seen; RNG states are saved as well (:mod:`.state`), for
+anything that draws from the global generators. A run starts from the seed's random weights or, with
+``TrainConfig.init``, from a checkpoint of the same network (recorded, so a resume needs only
+``last.pth``). Without an ``out_dir`` it trains in memory and writes nothing (the search's proxy).
 
-A run without an ``out_dir`` trains in memory and writes nothing (the search's accuracy proxy).
-Checkpoints (``last.pth``, written atomically after every epoch, on Ctrl-C and at the end)
-hold model, optimizer, AMP scaler, position (round, epoch, step, global step), RNG states,
-the spec, the schedule and the init file. ``final.pth`` holds the trained weights and the spec.
-A non-finite loss stops the run with :class:`TrainingError` and leaves the last good
-checkpoint untouched.
-
-Distributed: one process per device (``torchrun``); rank and world size are passed in by the
-CLI. Gradients are averaged by DistributedDataParallel, each rank trains on its own shard of
-every global batch, and only rank 0 writes files.
+Distributed: one process per device (``torchrun``); rank and world size are passed in by the CLI.
+Gradients are averaged by DistributedDataParallel, each rank trains on its own shard of every global
+batch, and only rank 0 writes files.
 """
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
-import json
 import math
 import time
+import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ..data import ColorJitter, TrainTransform
 from ..errors import FadnetError, TrainingError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
-from ..files import atomic_save, atomic_write_text, remove_stale_temps
+from ..files import remove_stale_temps
 from ..model import build_model
-from ..model.checkpoint import read_checkpoint
-from ..spec import Spec, spec_from_dict
 from .average import WeightAverage
-from .batches import PositionedSamples, collate_batch, mix_seed, step_indices
-from .curve import plot_learning_curve
+from .batches import epoch_loader
+from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .losses import fadnet_loss, matching_loss
-from .schedule import Schedule, schedule_from_dict
-from .state import describe_init, load_init, rng_state, set_rng_state, weights_checksum
+from .metrics_log import MetricsLog, RoundSummary, round_summary
+from .run_checkpoint import RUN_FILES, Position, last_good, read_last, restore_last, run_summary, save_last, weights_finite, write_final
+from .schedule import Round
+from .state import load_init, rank_checksums
 
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
@@ -60,101 +51,31 @@ TRAINING_REVISION = 4
 
 
 @dataclass
-class TrainConfig:
-    """Everything a run needs besides the data sets."""
+class _Round:
+    """The round being run: its schedule entry and length, and the losses and EPEs of this session's steps of it."""
 
-    spec: Spec
-    schedule: Schedule
-    out_dir: Path | None  # None: train in memory, write nothing (the search's accuracy proxy)
-    batch_size: int = 4
-    crop_size: tuple[int, int] = (384, 768)
-    device: str = "cpu"
-    seed: int = 0
-    workers: int = 0
-    amp: bool | None = None  # None: on for CUDA
-    val_samples: int | None = 50
-    independent_jitter: bool = False
-    rank: int = 0
-    world_size: int = 1
-    progress: bool = True
-    data_name: str = "synthetic"
-    report: bool = True  # print one line per epoch
-    #: steps between learning-curve points (validation EPE on ``curve_samples`` pairs, at most ``val_samples``, and the train EPE
-    #: since the last point); None: about ``curve_points`` points over a run that writes a folder, none in memory; 0: none
-    curve_every: int | None = None
-    #: about how many curve points a run gets when ``curve_every`` is None
-    curve_points: int = 40
-    curve_samples: int = 16
-    jitter: bool = True  # colour jitter of the training crops
-    #: start from the weights of this checkpoint (ours, a final.pth/last.pth, or a released one) instead of the
-    #: seed's random ones; a checkpoint that records a spec must record this network
-    init: Path | None = None
-    #: UNSAFE: let ``init`` and :meth:`Trainer.resume` read checkpoints that hold arbitrary Python objects
-    trust_checkpoint: bool = False
-    #: clip the gradients' total norm to this before each optimizer step (None: no clipping). AMSGrad keeps the
-    #: largest second moment it has seen, so one exploding step would slow those weights for the rest of the run
-    grad_clip: float | None = None
-    #: "eager", or "compiled": the forward and backward through ``torch.compile`` (AOTAutograd + Inductor), which
-    #: fuses the elementwise work around the convolutions; it compiles on the first steps (minutes on two CPU cores,
-    #: so the embedded CPU default stays eager). A supernet trains eagerly: each covered pair would be a compile.
-    train_backend: str = "eager"
-    #: train in channels_last (True) or NCHW (False); None: channels_last on the CPU (see :func:`training_layout`)
-    channels_last: bool | None = None
-
-
-TRAIN_BACKENDS = ("eager", "compiled")
-
-
-def training_layout(model: torch.nn.Module, device: torch.device, channels_last: bool | None = None) -> torch.memory_format:
-    """The layout a run trains ``model`` in: with ``channels_last`` None, channels_last on the CPU, where
-    oneDNN's NHWC convolutions (forward and backward) are the faster ones, and NCHW elsewhere; a model
-    that keeps NCHW in both modes (a supernet: its weight slices are NCHW) always trains NCHW."""
-    if getattr(model, "inference_memory_format", None) == torch.contiguous_format:
-        return torch.contiguous_format
-    if channels_last is None:
-        channels_last = device.type == "cpu"
-    return torch.channels_last if channels_last else torch.contiguous_format
-
-
-def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
-    """Adam (AMSGrad as the schedule says) over ``model``'s parameters, at the first round's rate.
-
-    The fused implementation (one kernel for every parameter's whole update) where torch has it for
-    the device, CPU and CUDA: on FADNet-T's 264 tensors it takes a third of the time of the foreach
-    one (``benchmarks/bench_train_step.py``); elsewhere foreach.
-    """
-    fast = {"fused": True} if device.type in ("cpu", "cuda") else {"foreach": True}
-    return torch.optim.Adam(model.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas, amsgrad=schedule.amsgrad,
-                            weight_decay=schedule.weight_decay, **fast)
-
-
-@dataclass
-class Position:
-    """Where a run stands: the next step to run is (round, epoch, step)."""
-
-    round: int = 0
-    epoch: int = 0
-    step: int = 0
-    global_step: int = 0
-
-
-@dataclass
-class RoundSummary:
-    round: int
+    schedule: Round
+    epochs: int
     steps: int
-    train_loss: float
-    train_epe: float
-    val_epe: float | None
-    val_d1_all: float | None
-    seconds: float
+    started: float
+    losses: list[float] = field(default_factory=list)
+    epes: list[float] = field(default_factory=list)
 
 
 class Trainer:
     """Runs the schedule on ``train_data`` and validates on ``val_data`` after every epoch.
 
+    :attr:`network` is the network trained; :attr:`average` the moving average of its weights (where
+    the schedule keeps one); :attr:`final_network` the one of the two that validation, the learning
+    curve and ``final.pth`` use.
+
     >>> # Trainer(config, build_dataset("synthetic", "train"), build_dataset("synthetic", "val",
     >>> #         EvalTransform())).run()
     """
+
+    #: whether the compiled backend compiles :attr:`forward_model` (a subclass whose step calls it with other
+    #: arguments each time, as a supernet's subnets, trains eagerly)
+    compiles = True
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None) -> None:
         self.config = config
@@ -163,66 +84,74 @@ class Trainer:
         # the initial weights are a function of the seed alone, whatever ran before in the process
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
-            self.model = self._build_model()
+            network = self._build_network()
         #: the checkpoint the run started from, ``{"path", "sha256"}``; None: the seed's random weights
         self.init: dict[str, str] | None = None
         if config.init is not None:
-            self.init = load_init(self.model, config.init, config.spec, config.trust_checkpoint)
-        self.model = self.model.to(self.device)
-        self.module = self.model
+            self.init = load_init(network, config.init, config.spec, config.trust_checkpoint)
+        #: the network being trained (never wrapped: DDP and ``torch.compile`` wrap :attr:`forward_model`)
+        self.network = network.to(self.device)
         # one layout for the whole run, so DDP's gradient buckets never see a layout change
-        layout = training_layout(self.module, self.device, config.channels_last)
-        self.module.inference_memory_format = self.module.training_memory_format = layout
-        self.module.set_memory_format(layout)  # before the optimizer and the average take their tensors
+        layout = training_layout(self.network, self.device, config.channels_last)
+        self.network.inference_memory_format = self.network.training_memory_format = layout
+        self.network.set_memory_format(layout)  # before the optimizer and the average take their tensors
+        forward: torch.nn.Module = self.network
         if config.world_size > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
-            self.model = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+            forward = torch.nn.parallel.DistributedDataParallel(forward, device_ids=ids)
         if config.train_backend not in TRAIN_BACKENDS:
             raise TrainingError(f"train backend {config.train_backend!r} is not one of {', '.join(TRAIN_BACKENDS)}")
-        #: what the training step calls: the model, or its compiled forward
-        self.forward_model = torch.compile(self.model) if config.train_backend == "compiled" else self.model
+        #: what the training step calls forward (and backward) through: :attr:`network`, in DDP under DDP (which
+        #: averages the gradients), through ``torch.compile`` with the compiled backend where the trainer compiles
+        self.forward_model = torch.compile(forward) if config.train_backend == "compiled" and self.compiles else forward
         schedule = config.schedule
-        self.optimizer = make_optimizer(self.module, schedule, self.device)
+        self.optimizer = make_optimizer(self.network, schedule, self.device)
         self.amp = (self.device.type == "cuda") if config.amp is None else config.amp
-        #: the moving average of the weights and BN statistics (schedule.ema), or None; see :attr:`evaluated`
-        self.ema = WeightAverage(self.module, schedule.ema, schedule.ema_warmup) if schedule.ema is not None else None
+        #: the moving average of the weights and BN statistics (``schedule.ema``), or None; see :attr:`final_network`
+        self.average = (WeightAverage(self.network, schedule.ema, schedule.ema_warmup)
+                        if schedule.ema is not None else None)
         # CUDA autocasts to fp16, which needs loss scaling; the CPU autocasts to bf16, which does not
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp and self.device.type == "cuda")
         self.position = Position()
-        self.history: list[dict[str, Any]] = []
-        #: learning-curve points: global_step, round, train_epe (mean since the last point), val_epe
-        self.curve: list[dict[str, Any]] = []
-        self._curve_epes: list[float] = []
-        self._constant: ConstantGuess | None = None
-        self._curve_data: list[Any] | None = None
-        self.summaries: list[RoundSummary] = []
-        self.skipped: list[str] = []
         self.main = config.rank == 0
         self.out = Path(config.out_dir) if config.out_dir is not None else None
         #: whether this process writes the run folder (rank 0 of a run that has one)
         self.writes = self.main and self.out is not None
+        #: epoch rows, learning-curve points and round summaries (written into the run folder by the writing rank)
+        self.metrics = MetricsLog(self.out if self.writes else None, f"{config.spec.name} on {config.data_name}",
+                                  len(schedule.rounds))
+        self._constant: ConstantGuess | None = None
+        self._curve_data: list[Any] | None = None
+        self.skipped: list[str] = []
         #: set by :meth:`request_stop` (a SIGINT handler): checkpoint and stop after the current step
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
 
     @property
-    def evaluated(self) -> torch.nn.Module:
-        """The weights validation, the learning curve and ``final.pth`` use: the moving average, if any."""
-        return self.ema.module if self.ema is not None else self.module
+    def final_network(self) -> torch.nn.Module:
+        """The weights validation, the learning curve and ``final.pth`` use: :attr:`average`'s, if any, else
+        :attr:`network`."""
+        return self.average.module if self.average is not None else self.network
 
-    def _build_model(self) -> torch.nn.Module:
+    @property
+    def evaluated(self) -> torch.nn.Module:
+        """Deprecated: :attr:`final_network`."""
+        warnings.warn("Trainer.evaluated is deprecated; use Trainer.final_network", DeprecationWarning, stacklevel=2)
+        return self.final_network
+
+    def _build_network(self) -> torch.nn.Module:
         """The network this run trains (a subclass trains a supernet)."""
         return build_model(self.config.spec)
 
     def _extra_state(self) -> dict[str, Any]:
-        """More entries for ``last.pth`` (a subclass's own settings, checked on resume)."""
+        """More entries for ``last.pth`` and ``final.pth`` (a subclass's own settings, checked on resume)."""
         return {}
 
     def _check_extra_state(self, state: dict[str, Any]) -> None:
         """Raise :class:`TrainingError` if ``state`` (a ``last.pth``) was written by another kind of run."""
 
-    # checkpoints ---------------------------------------------------------------------------
+    # stopping and checkpoints (the format: run_checkpoint) -----------------------------------
     @property
     def checkpoint_path(self) -> Path | None:
         return self.out / "last.pth" if self.out is not None else None
@@ -239,16 +168,9 @@ class Trainer:
         self.stop_requested = True
         return at_once
 
-    def _last_good(self) -> str:
-        """Which checkpoint a stop leaves: named only when it is there."""
-        path = self.checkpoint_path
-        if path is None:
-            return "nothing was saved"
-        return f"the last good checkpoint is {path}" if path.is_file() else "no checkpoint was saved yet"
-
     def _where(self) -> str:
         p = self.position
-        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {self._last_good()}"
+        return f"at round {p.round + 1}, epoch {p.epoch + 1}, step {p.step + 1}; stopped, {last_good(self.checkpoint_path)}"
 
     def _keep_training(self, error: FadnetError) -> FadnetError:
         """``error`` (validation data failed between steps: a learning-curve point or an epoch's validation),
@@ -260,62 +182,21 @@ class Trainer:
         try:
             self.save()
             kept = (f"the training so far is saved in {self.checkpoint_path} (--resume goes on from there)"
-                    if self.checkpoint_path is not None and self.checkpoint_path.is_file() else self._last_good())
+                    if self.checkpoint_path is not None and self.checkpoint_path.is_file()
+                    else last_good(self.checkpoint_path))
         except FadnetError:  # weights that are not finite are never saved
-            kept = self._last_good()
+            kept = last_good(self.checkpoint_path)
         error.args = (f"{error}; stopped, {kept}",)
         return error
 
     def save(self) -> None:
-        """Write ``last.pth`` (and ``metrics.csv``); weights that are not finite are never saved.
-
-        Weights that turn non-finite in an update make the next step's loss non-finite, which
-        stops the run; this check covers the update just before a save, at no cost per step.
-        """
+        """Write ``last.pth`` (and the metrics files); weights that are not finite are never saved."""
         if not self.writes:
             return
-        if not self.weights_finite():
-            raise TrainingError(f"non-finite weights after {self.position.global_step} steps (is the learning rate "
-                                f"too high?); not saved, {self._last_good()}")
-        payload = {
-            "format": "fadnet_nas.train/1",
-            "state_dict": self.module.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "scaler": self.scaler.state_dict(),
-            **({"ema": self.ema.state_dict()} if self.ema is not None else {}),
-            "position": dataclasses.asdict(self.position),
-            "rng": rng_state(),
-            "spec": self.config.spec.to_dict(),
-            "schedule": self.config.schedule.to_dict(),
-            "history": self.history,
-            "curve": self.curve,
-            "curve_window": self._curve_epes,
-            "summaries": [dataclasses.asdict(s) for s in self.summaries],
-            "skipped": self.skipped,
-            **self._extra_state(),
-            "init": self.init,
-        }
-        atomic_save(self.checkpoint_path, lambda f: torch.save(payload, f))
-        self._write_metrics()
-
-    def _write_metrics(self) -> None:
-        """``metrics.csv`` and ``curve.csv`` rewritten from what the checkpoint holds (a resumed run never
-        repeats a row), and ``learning_curve.png`` drawn from them."""
-        if not self.writes:
-            return
-        for name, rows in (("metrics.csv", self.history), ("curve.csv", self.curve)):
-            if rows:
-                buffer = io.StringIO()
-                writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
-                atomic_write_text(self.out / name, buffer.getvalue())
-        if self.curve or self.history:
-            plot_learning_curve(self.out / "learning_curve.png", self.curve, self.history, self.constant,
-                                title=f"{self.config.spec.name} on {self.config.data_name}",
-                                rounds=len(self.config.schedule.rounds))
-
-    _RESUMABLE = ("state_dict", "optimizer", "scaler", "position", "rng", "spec", "schedule", "history", "summaries")
+        save_last(self.checkpoint_path, network=self.network, optimizer=self.optimizer, scaler=self.scaler,
+                  average=self.average, position=self.position, spec=self.config.spec, schedule=self.config.schedule,
+                  metrics=self.metrics, skipped=self.skipped, extra=self._extra_state(), init=self.init)
+        self.metrics.write(lambda: self.constant)
 
     def resume(self, trust: bool = False) -> None:
         """Continue from ``last.pth``; the spec and schedule must be those of the run.
@@ -325,59 +206,132 @@ class Trainer:
         that holds arbitrary Python objects (see :func:`fadnet_nas.model.checkpoint.read_checkpoint`);
         ours never need it.
         """
-        state = read_checkpoint(self.checkpoint_path, trust or self.config.trust_checkpoint)
-        missing = [key for key in self._RESUMABLE if key not in state]
-        if missing:
-            raise TrainingError(f"{self.checkpoint_path}: is not a resumable checkpoint (no {', '.join(missing)}); "
-                                "a final.pth holds weights only: resume from the last.pth of a run folder")
-        spec = spec_from_dict(state["spec"], source=f"{self.checkpoint_path}: spec")
-        if spec.content_hash != self.config.spec.content_hash:
-            raise TrainingError(f"{self.checkpoint_path}: was trained with spec {spec.name!r} ({spec.content_hash}), "
-                                f"not {self.config.spec.name!r} ({self.config.spec.content_hash})")
-        saved = schedule_from_dict(state["schedule"])
-        current = self.config.schedule
-        if (saved.rounds, saved.ema, saved.ema_warmup, saved.reset_each_round) != (
-                current.rounds, current.ema, current.ema_warmup, current.reset_each_round):
-            raise TrainingError(f"{self.checkpoint_path}: was trained with a different schedule; resume with the same one")
-        self._check_extra_state(state)
-        recorded = state.get("init")
-        if self.config.init is not None and (recorded or {}).get("sha256") != (self.init or {}).get("sha256"):
-            raise TrainingError(f"{self.checkpoint_path}: the run started from {describe_init(recorded)}, "
-                                f"not from {describe_init(self.init)}; resume with the same init file or start a new run folder")
-        self.init = recorded
-        self.module.load_state_dict(state["state_dict"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.scaler.load_state_dict(state["scaler"])
-        if self.ema is not None:
-            self.ema.load_state_dict(state["ema"])
-        self.position = Position(**state["position"])
-        self.history = list(state["history"])
-        self.curve = list(state.get("curve", []))
-        self._curve_epes = list(state.get("curve_window", []))
-        self.summaries = [RoundSummary(**s) for s in state["summaries"]]
-        self.skipped = list(state.get("skipped", []))
-        set_rng_state(state["rng"])
-
-    # the loop -----------------------------------------------------------------------------
-    def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
         cfg = self.config
-        global_batch = cfg.batch_size * cfg.world_size
-        indices = step_indices(len(self.train_data), global_batch, steps, cfg.seed, round_index, epoch)
-        items = []
-        for step in range(first_step, steps):
-            for slot in range(cfg.rank * cfg.batch_size, (cfg.rank + 1) * cfg.batch_size):
-                items.append((int(indices[step, slot]), mix_seed(cfg.seed, round_index, epoch, step, slot)))
-        transform = TrainTransform(cfg.crop_size, ColorJitter(independent=cfg.independent_jitter) if cfg.jitter else None)
-        # a curriculum (synthetic presets with stages) gives each round its own samples
-        base = self.train_data.for_round(round_index) if hasattr(self.train_data, "for_round") else self.train_data
-        return DataLoader(PositionedSamples(base, transform, items), batch_size=cfg.batch_size,
-                          num_workers=cfg.workers, collate_fn=collate_batch, pin_memory=self.device.type == "cuda")
+        state = read_last(self.checkpoint_path, trust or cfg.trust_checkpoint, cfg.spec, cfg.schedule,
+                          self._check_extra_state, self.init, cfg.init is not None)
+        self.position, self.skipped, self.init = restore_last(
+            state, network=self.network, optimizer=self.optimizer, scaler=self.scaler, average=self.average,
+            metrics=self.metrics)
+
+    def weights_finite(self) -> bool:
+        """Whether every parameter and buffer is finite (one device synchronisation)."""
+        return weights_finite(self.network, *((self.average.module,) if self.average is not None else ()))
+
+    # the loop ------------------------------------------------------------------------------
+    def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
+        """Train from the current position to the end of the schedule (with autograd on, whatever the caller set)."""
+        with torch.enable_grad():
+            return self._run(on_epoch_end)
+
+    def _run(self, on_epoch_end: Callable[[Trainer], None] | None) -> list[RoundSummary]:
+        if self.writes:
+            self.out.mkdir(parents=True, exist_ok=True)
+            remove_stale_temps(self.out, RUN_FILES)
+        try:
+            while self.position.round < len(self.config.schedule.rounds):
+                self._run_round(on_epoch_end)
+        except KeyboardInterrupt:
+            if not self.updating:  # never save weights whose step the position does not count yet
+                self.save()
+            raise
+        return self.metrics.summaries
+
+    def _run_round(self, on_epoch_end: Callable[[Trainer], None] | None) -> None:
+        """The current round's epochs from the current position, each validated, logged and saved."""
+        p = self.position
+        if self.config.schedule.reset_each_round and p.round > 0 and p.epoch == 0 and p.step == 0:
+            # a resumed run stopped at this boundary reaches here with the state it saved: the same reset
+            self.optimizer.state.clear()
+        schedule_round = self.config.schedule.rounds[p.round]
+        current = _Round(schedule_round, *schedule_round.length(self.steps_per_epoch), started=time.time())
+        every = self.curve_interval()
+        for _ in range(p.epoch, current.epochs):
+            self._run_epoch(current, every)
+            self._end_epoch(current)
+            self.save()
+            if on_epoch_end is not None:
+                on_epoch_end(self)
+
+    def _run_epoch(self, current: _Round, every: int) -> None:
+        """The steps of the current epoch from the current one, with a curve point every ``every`` steps."""
+        p = self.position
+        self.network.train()
+        bar = tqdm(total=current.steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
+                   desc=f"round {p.round + 1}/{len(self.config.schedule.rounds)} epoch {p.epoch + 1}/{current.epochs}",
+                   dynamic_ncols=True)
+        for batch in self._loader(p.round, p.epoch, current.steps, p.step):
+            self._step(batch, current, bar)
+            self._after_step(bar, every)
+        bar.close()
+
+    def _step(self, batch: dict, current: _Round, bar: tqdm) -> None:
+        """One step on ``batch``: its corrupt samples reported, the rate set, the update and the average's."""
+        p = self.position
+        for message in batch["corrupt"]:
+            self.skipped.append(message)
+            tqdm.write(f"warning: skipped corrupt sample ({len(self.skipped)} so far): {message}")
+        lr = current.schedule.lr_at(p.epoch, p.step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        if "left" in batch:  # else every sample of the batch was corrupt: the step is skipped, the position moves on
+            loss, epe = self._train_step(batch, current.schedule.weights)
+            if self.average is not None:
+                self.average.update_parameters(self.network)
+            current.losses.append(loss)
+            current.epes.append(epe)
+            self.metrics.curve_window.append(epe)
+            bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe:.2f}", lr=f"{lr:.1e}")
+
+    def _after_step(self, bar: tqdm, every: int) -> None:
+        """The position moved past the step; a curve point when one is due; a requested stop acted on."""
+        p = self.position
+        p.step += 1
+        p.global_step += 1
+        self.updating = False
+        bar.update(1)
+        if every and self.main and p.global_step % every == 0:
+            try:
+                self._curve_point()
+            except FadnetError as error:
+                raise self._keep_training(error) from None
+        if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
+            bar.close()
+            raise KeyboardInterrupt
+
+    def _end_epoch(self, current: _Round) -> None:
+        """The epoch's validation, row, line and TensorBoard scalars; the position moved to the next epoch or round."""
+        try:
+            val = self.validate()
+        except FadnetError as error:
+            raise self._keep_training(error) from None
+        p = self.position
+        constant = self.constant if val else None
+        row = self.metrics.add_epoch(p.round + 1, p.epoch + 1, p.global_step, current.losses, current.epes, val,
+                                     constant, current.schedule.lr_at(p.epoch, max(p.step - 1, 0)))
+        if self.main and self.config.report:  # every rank keeps the row; rank 0 prints it (and logs it, with a folder)
+            tqdm.write(MetricsLog.epoch_line(row, constant))
+        if self.writes:
+            self.metrics.to_tensorboard(row)
+        p.epoch += 1
+        p.step = 0
+        if p.epoch >= current.epochs:
+            self.metrics.summaries.append(round_summary(p.round + 1, current.losses, current.epes, val, current.started))
+            p.round += 1
+            p.epoch = 0
+
+    # one step ------------------------------------------------------------------------------
+    def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
+        """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
+        return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
+                            pin_memory=self.device.type == "cuda")
+
+    def _on_device(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """A batch's left and right views, ground-truth disparity and validity mask, on the run's device."""
+        return tuple(batch[key].to(self.device, non_blocking=True) for key in ("left", "right", "disparity", "valid"))
 
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
-        left = batch["left"].to(self.device, non_blocking=True)
-        right = batch["right"].to(self.device, non_blocking=True)
-        gt = batch["disparity"].to(self.device, non_blocking=True)
-        valid = batch["valid"].to(self.device, non_blocking=True)
+        """Forward, loss and backward of ``batch``, then the update; returns the loss and the train EPE."""
+        left, right, gt, valid = self._on_device(batch)
         self.optimizer.zero_grad(set_to_none=True)
         matching = self.matching_weight
         with torch.autocast(self.device.type, enabled=self.amp):
@@ -419,16 +373,11 @@ class Trainer:
         self.updating = True  # until the position moves past this step (see request_stop)
         if self.config.grad_clip is not None:
             self.scaler.unscale_(self.optimizer)
-            torch.nn.utils.clip_grad_norm_(self.module.parameters(), self.config.grad_clip)
+            torch.nn.utils.clip_grad_norm_(self.network.parameters(), self.config.grad_clip)
         self.scaler.step(self.optimizer)
         self.scaler.update()
 
-    def weights_finite(self) -> bool:
-        """Whether every parameter and buffer is finite (one device synchronisation)."""
-        models = (self.module,) if self.ema is None else (self.module, self.ema.module)
-        tensors = [t for m in models for t in (*m.parameters(), *m.buffers()) if t.is_floating_point()]
-        return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
-
+    # validation ----------------------------------------------------------------------------
     @property
     def constant(self) -> ConstantGuess | None:
         """The best constant guess on the validation pairs scored after every epoch (computed once)."""
@@ -466,187 +415,40 @@ class Trainer:
             self._curve_data = [self.val_data[i] for i in range(count)]
         val_epe = float("nan")
         if self._curve_data:
-            val_epe = evaluate(self.validation_model(), self._curve_data, cfg.data_name, self.device, cfg.spec.max_disp).all.epe
-        self.curve.append({
-            "global_step": self.position.global_step, "round": self.position.round + 1,
-            "train_epe": float(np.mean(self._curve_epes)) if self._curve_epes else float("nan"),
-            "val_epe": val_epe, "time": time.time(),
-        })
-        self._curve_epes = []
+            val_epe = evaluate(self.validation_network(), self._curve_data, cfg.data_name, self.device,
+                               cfg.spec.max_disp).all.epe
+        self.metrics.add_curve_point(self.position.global_step, self.position.round + 1, val_epe)
+
+    def validation_network(self) -> torch.nn.Module:
+        """The network each epoch's validation and the learning curve score: :attr:`final_network` (a supernet
+        scores a subnet of it)."""
+        return self.final_network
 
     def validation_model(self) -> torch.nn.Module:
-        """The model each epoch's validation and the learning curve score (the evaluated weights)."""
-        return self.evaluated
+        """Deprecated: :meth:`validation_network`."""
+        warnings.warn("Trainer.validation_model is deprecated; use Trainer.validation_network", DeprecationWarning,
+                      stacklevel=2)
+        return self.validation_network()
 
     def validate(self) -> EvaluationResult | None:
         if self.val_data is None or not self.main:
             return None
-        result = evaluate(self.validation_model(), self.val_data, self.config.data_name, self.device, self.config.spec.max_disp,
-                          max_samples=self.config.val_samples)
+        result = evaluate(self.validation_network(), self.val_data, self.config.data_name, self.device,
+                          self.config.spec.max_disp, max_samples=self.config.val_samples)
         if not math.isfinite(result.all.epe):
             reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
                       else f"validation EPE is {result.all.epe}")
             raise TrainingError(f"{reason} at round {self.position.round + 1}, epoch {self.position.epoch + 1}")
         return result
 
-    def run(self, on_epoch_end: Callable[[Trainer], None] | None = None) -> list[RoundSummary]:
-        """Train from the current position to the end of the schedule (with autograd on, whatever the caller set)."""
-        with torch.enable_grad():
-            return self._run(on_epoch_end)
-
-    def _run(self, on_epoch_end: Callable[[Trainer], None] | None) -> list[RoundSummary]:
-        cfg = self.config
-        if self.writes:
-            self.out.mkdir(parents=True, exist_ok=True)
-            remove_stale_temps(self.out, ("last.pth", "final.pth", "metrics.csv", "curve.csv", "learning_curve.png",
-                                          "summary.json", "schedule.yaml"))
-        steps_per_epoch = self.steps_per_epoch
-        rounds = cfg.schedule.rounds
-        try:
-            while self.position.round < len(rounds):
-                self._run_round(rounds, steps_per_epoch, on_epoch_end)
-        except KeyboardInterrupt:
-            if not self.updating:  # never save weights whose step the position does not count yet
-                self.save()
-            raise
-        return self.summaries
-
-    def _run_round(self, rounds, steps_per_epoch: int, on_epoch_end) -> None:  # noqa: ANN001
-        p = self.position
-        spec_round = rounds[p.round]
-        epochs, steps = spec_round.length(steps_per_epoch)
-        if self.config.schedule.reset_each_round and p.round > 0 and p.epoch == 0 and p.step == 0:
-            # a resumed run stopped at this boundary reaches here with the state it saved: the same reset
-            self.optimizer.state.clear()
-        started = time.time()
-        losses: list[float] = []
-        epes: list[float] = []
-        val: EvaluationResult | None = None
-        every = self.curve_interval()
-        for _ in range(p.epoch, epochs):
-            self.module.train()
-            bar = tqdm(total=steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
-                       desc=f"round {p.round + 1}/{len(rounds)} epoch {p.epoch + 1}/{epochs}", dynamic_ncols=True)
-            for batch in self._loader(p.round, p.epoch, steps, p.step):
-                for message in batch["corrupt"]:
-                    self.skipped.append(message)
-                    tqdm.write(f"warning: skipped corrupt sample ({len(self.skipped)} so far): {message}")
-                lr = spec_round.lr_at(p.epoch, p.step)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = lr
-                if "left" in batch:
-                    loss, epe_value = self._train_step(batch, spec_round.weights)
-                    if self.ema is not None:
-                        self.ema.update_parameters(self.module)
-                    losses.append(loss)
-                    epes.append(epe_value)
-                    self._curve_epes.append(epe_value)
-                    bar.set_postfix(loss=f"{loss:.3f}", epe=f"{epe_value:.2f}", lr=f"{lr:.1e}")
-                p.step += 1
-                p.global_step += 1
-                self.updating = False
-                bar.update(1)
-                if every and self.main and p.global_step % every == 0:
-                    try:
-                        self._curve_point()
-                    except FadnetError as error:
-                        raise self._keep_training(error) from None
-                if self.stop_requested:  # Ctrl-C is acted on between steps, never inside one
-                    bar.close()
-                    raise KeyboardInterrupt
-            bar.close()
-            try:
-                val = self.validate()
-            except FadnetError as error:
-                raise self._keep_training(error) from None
-            self._log_epoch(losses, epes, val, spec_round.lr_at(p.epoch, max(p.step - 1, 0)))
-            p.epoch += 1
-            p.step = 0
-            if p.epoch >= epochs:
-                self.summaries.append(RoundSummary(
-                    p.round + 1, len(losses), float(np.mean(losses[-50:])) if losses else float("nan"),
-                    float(np.mean(epes[-50:])) if epes else float("nan"),
-                    val.all.epe if val else None, val.all.d1_all if val else None, time.time() - started))
-                p.round += 1
-                p.epoch = 0
-            self.save()
-            if on_epoch_end is not None:
-                on_epoch_end(self)
-
-    def _log_epoch(self, losses: list[float], epes: list[float], val: EvaluationResult | None, lr: float) -> None:
-        p = self.position
-        row = {
-            "round": p.round + 1, "epoch": p.epoch + 1, "global_step": p.global_step,
-            "train_loss": float(np.mean(losses[-50:])) if losses else float("nan"),
-            "train_epe": float(np.mean(epes[-50:])) if epes else float("nan"),
-            "val_epe": val.all.epe if val else float("nan"), "val_d1_all": val.all.d1_all if val else float("nan"),
-            "val_bad_3": val.all.bad_3 if val else float("nan"),
-            "constant_epe": self.constant.epe if val and self.constant else float("nan"), "lr": lr, "time": time.time(),
-        }
-        self.history.append(row)
-        if not self.main:
-            return
-        if self.config.report:
-            versus = ""
-            if val and self.constant:
-                versus = f" ({row['val_epe'] / self.constant.epe:.2f}x the constant guess {self.constant.epe:.3f})"
-            tqdm.write(f"round {row['round']} epoch {row['epoch']}: loss {row['train_loss']:.3f}, train EPE "
-                       f"{row['train_epe']:.3f}, val EPE {row['val_epe']:.3f}{versus}, val D1 {row['val_d1_all']:.2f} %")
-        if not self.writes:
-            return
-        if self._tensorboard is not None:
-            for key in ("train_loss", "train_epe", "val_epe", "val_d1_all", "lr"):
-                self._tensorboard.add_scalar(key, row[key], p.global_step)
-
-    @property
-    def _tensorboard(self):  # noqa: ANN202 - optional dependency
-        if not hasattr(self, "_tb"):
-            self._tb = None
-            if self.writes:
-                try:
-                    from torch.utils.tensorboard import SummaryWriter
-                except ImportError:  # tensorboard is optional
-                    pass
-                else:
-                    self._tb = SummaryWriter(str(self.out / "tensorboard"))
-        return self._tb
-
     def finish(self) -> dict[str, Any]:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""
         if not self.weights_finite():
             raise TrainingError("non-finite weights at the end of training; final.pth not written")
-        checksum = weights_checksum(self.module)
-        checksums = [checksum]
-        if self.config.world_size > 1:
-            gathered: list[str | None] = [None] * self.config.world_size
-            dist.all_gather_object(gathered, checksum)
-            checksums = [str(c) for c in gathered]
-        summary = {
-            "spec": self.config.spec.to_dict(),
-            "content_hash": self.config.spec.content_hash,
-            "rounds": [dataclasses.asdict(s) for s in self.summaries],
-            "global_steps": self.position.global_step,
-            "skipped_corrupt_samples": len(self.skipped),
-            "rank_weight_checksums": checksums,
-            "ranks_identical": len(set(checksums)) == 1,
-            "final_checkpoint": str(self.out / "final.pth") if self.out is not None else None,
-            "constant_guess": dataclasses.asdict(self.constant) if self.constant is not None else None,
-            "init": self.init,
-            "weights": "moving average" if self.ema is not None else "last step",
-        }
+        checksums = rank_checksums(self.network, self.config.world_size)
+        summary = run_summary(spec=self.config.spec, metrics=self.metrics, position=self.position, skipped=self.skipped,
+                              checksums=checksums, final_path=self.out / "final.pth" if self.out is not None else None,
+                              constant=self.constant, init=self.init, averaged=self.average is not None)
         if self.writes:
-            payload = {"state_dict": self.evaluated.state_dict(), "spec": self.config.spec.to_dict(),
-                       "summary": summary, **self._extra_state()}
-            atomic_save(self.out / "final.pth", lambda f: torch.save(payload, f))
-            atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+            write_final(self.out, self.final_network, self.config.spec, summary, self._extra_state())
         return summary
-
-
-def summary_table(summaries: list[RoundSummary]) -> str:
-    """The per-round table printed at the end of a run."""
-    lines = [f"{'round':>5} {'steps':>6} {'train loss':>10} {'train EPE':>9} {'val EPE':>8} {'val D1 %':>8} {'time s':>7}"]
-    for s in summaries:
-        val_epe = f"{s.val_epe:8.3f}" if s.val_epe is not None else f"{'-':>8}"
-        val_d1 = f"{s.val_d1_all:8.2f}" if s.val_d1_all is not None else f"{'-':>8}"
-        lines.append(f"{s.round:5d} {s.steps:6d} {s.train_loss:10.3f} {s.train_epe:9.3f} {val_epe} {val_d1} {s.seconds:7.0f}")
-    return "\n".join(lines)

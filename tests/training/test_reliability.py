@@ -14,7 +14,7 @@ import yaml
 import fadnet_nas
 from fadnet_nas.data import EvalTransform, SyntheticConfig, build_dataset
 from fadnet_nas.errors import DataError, OutputError, SpecError, TrainingError
-from fadnet_nas.training import trainer as trainer_module
+from fadnet_nas.training import run_checkpoint
 from fadnet_nas.training.schedule import load_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer
 
@@ -35,7 +35,7 @@ def _trainer(out, steps: int = 3, val=None) -> Trainer:
 
 
 def _final_weights(trainer: Trainer) -> dict[str, torch.Tensor]:
-    return {k: v.clone() for k, v in trainer.module.state_dict().items()}
+    return {k: v.clone() for k, v in trainer.network.state_dict().items()}
 
 
 def test_two_ctrl_c_inside_an_update_still_resume_exactly(tmp_path):
@@ -74,7 +74,7 @@ def test_a_full_disk_is_one_line_and_resume_never_repeats_a_metrics_row(tmp_path
     reference.run()
     expected_rows = list(csv.DictReader((tmp_path / "reference" / "metrics.csv").open()))
 
-    real_save, calls = trainer_module.atomic_save, []
+    real_save, calls = run_checkpoint.atomic_save, []
 
     def full_disk_on_the_third_save(path, write):
         calls.append(path)
@@ -82,7 +82,7 @@ def test_a_full_disk_is_one_line_and_resume_never_repeats_a_metrics_row(tmp_path
             raise OutputError(f"{path.parent}: cannot write {path.name} (No space left on device)")
         real_save(path, write)
 
-    monkeypatch.setattr(trainer_module, "atomic_save", full_disk_on_the_third_save)
+    monkeypatch.setattr(run_checkpoint, "atomic_save", full_disk_on_the_third_save)
     trainer = _trainer(tmp_path / "run")
     with pytest.raises(OutputError, match="No space left on device"):
         trainer.run()
@@ -124,7 +124,7 @@ def test_weights_that_turn_non_finite_stop_the_run_before_anything_is_saved(tmp_
         result = step(*args, **kwargs)
         if trainer.position.global_step + 1 == when:
             with torch.no_grad():
-                trainer.module.cunet.pred_flow0.weight.fill_(float("inf"))
+                trainer.network.cunet.pred_flow0.weight.fill_(float("inf"))
         return result
 
     trainer.optimizer.step = diverging_step
@@ -196,7 +196,7 @@ def test_validation_data_that_fails_keeps_the_training_so_far(tmp_path, curve):
 def test_a_stop_before_the_first_checkpoint_names_none(tmp_path):
     trainer = _trainer(tmp_path / "run")
     with torch.no_grad():
-        trainer.module.cunet.pred_flow0.weight.fill_(float("nan"))
+        trainer.network.cunet.pred_flow0.weight.fill_(float("nan"))
     with pytest.raises(TrainingError, match=r"non-finite loss .* at round 1, epoch 1, step 1; stopped, no checkpoint "
                                             r"was saved yet$"):
         trainer.run()
@@ -286,7 +286,7 @@ def test_a_resumed_run_draws_the_same_learning_curve(tmp_path):
     resumed.run()
 
     def points(t):
-        return [(p["global_step"], p["round"], p["train_epe"], p["val_epe"]) for p in t.curve]
+        return [(p["global_step"], p["round"], p["train_epe"], p["val_epe"]) for p in t.metrics.curve]
 
     assert [p[0] for p in points(reference)] == [2, 4, 6, 8, 10, 12]
     assert points(resumed) == points(reference)
@@ -301,7 +301,7 @@ def test_the_learning_curve_scores_no_more_pairs_than_validation(tmp_path):
     trainer.config.curve_every = 1  # curve_samples stays at its default, 16
     trainer.run()
     assert len(trainer._curve_data) == 2
-    assert len(trainer.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.curve)
+    assert len(trainer.metrics.curve) == 4 and all(math.isfinite(p["val_epe"]) for p in trainer.metrics.curve)
 
 
 @pytest.mark.parametrize(("args", "amp"), [((), "auto"), (("--amp", "on"), "on"), (("--amp", "off"), "off"), (("--no-amp",), "off")])
@@ -340,7 +340,7 @@ def test_a_run_stopped_at_a_round_boundary_resumes_exactly_with_the_reset(tmp_pa
     resumed = trainer(tmp_path / "run")
     resumed.resume()
     resumed.run()
-    got = resumed.module.state_dict()
+    got = resumed.network.state_dict()
     for name, tensor in _final_weights(reference).items():
         assert torch.equal(tensor, got[name]), name
 
