@@ -212,8 +212,6 @@ FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
 #: ``--flag`` strings the library may hold: not options of ours (module -> strings, and why)
 FOREIGN_FLAGS = {
     "fadnet_nas.deploy.kernels": {"--version"},  # asks the C++ compiler its version
-    # a stop on validation data that fails says how to go on (the split of issue 30 kept its words)
-    "fadnet_nas.training.trainer": {"--resume"},
 }
 
 

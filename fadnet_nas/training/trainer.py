@@ -181,7 +181,7 @@ class Trainer:
         """
         try:
             self.save()
-            kept = (f"the training so far is saved in {self.checkpoint_path} (--resume goes on from there)"
+            kept = (f"the training so far is saved in {self.checkpoint_path} (resuming the run goes on from there)"
                     if self.checkpoint_path is not None and self.checkpoint_path.is_file()
                     else last_good(self.checkpoint_path))
         except FadnetError:  # weights that are not finite are never saved

@@ -181,7 +181,7 @@ def test_validation_data_that_fails_keeps_the_training_so_far(tmp_path, curve):
     with pytest.raises(DataError) as raised:
         trainer.run()
     assert str(raised.value) == (f"{tmp_path / 'left.png'}: cannot read the image; stopped, the training so far is "
-                                 f"saved in {tmp_path / 'run' / 'last.pth'} (--resume goes on from there)")
+                                 f"saved in {tmp_path / 'run' / 'last.pth'} (resuming the run goes on from there)")
     saved = torch.load(tmp_path / "run" / "last.pth", weights_only=True)
     assert saved["position"]["global_step"] == trainer.position.global_step > 0  # every update made is kept
 
