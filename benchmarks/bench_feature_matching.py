@@ -3,7 +3,7 @@
 The full network reaches its correlation's features only through the decoders that read the volume.
 This benchmark trains the feature extractor alone (``extract_network``, the layers up to the
 correlation) with the matching loss (:func:`fadnet_nas.training.matching_loss`) as its only loss, on
-the synthetic curriculum's round-1 scenes, batch 4, at 128x256, and reports every ``--every`` steps the
+the synthetic curriculum's round-1 scenes, batch 4 (``--batch``), at 128x256, and reports every ``--every`` steps the
 error of the correlation's argmax (displacement steps of ``2**level`` pixels, over the displacements
 the data can have) against the ground truth pooled to the correlation's scale, on 8 validation pairs
 of round 1's scenes and 8 of round 4's (the validated ones), beside the constant guess on the same
@@ -61,7 +61,7 @@ def _argmax_error(volume, disparity, valid, stride: int, max_disp: float) -> tup
     return float((guess - gt).abs()[mask].mean()), float((gt[mask] - gt[mask].median()).abs().mean())
 
 
-def _child(spec_name: str, lr: float, seed: int, steps: int, every: int) -> None:
+def _child(spec_name: str, lr: float, seed: int, steps: int, every: int, batch: int) -> None:
     import torch
 
     from fadnet_nas import build_model, variant
@@ -86,7 +86,8 @@ def _child(spec_name: str, lr: float, seed: int, steps: int, every: int) -> None
     point(0)
     optimizer = torch.optim.Adam(model.extract_network.parameters(), lr=lr, amsgrad=True)
     for step in range(steps):
-        left, right, disparity, valid = _batch(stages[0], range(4 * step + 10_000 * seed, 4 * step + 4 + 10_000 * seed))
+        first = batch * step + 10_000 * seed  # (seeds apart by more than a run of 600 steps of 16 pairs)
+        left, right, disparity, valid = _batch(stages[0], range(first, first + batch))
         loss = matching_loss(_volume(model, left, right), disparity, valid, stride, spec.max_disp)
         optimizer.zero_grad()
         loss.backward()
@@ -121,14 +122,15 @@ def main() -> None:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--every", type=int, default=50)
+    p.add_argument("--batch", type=int, default=4, help="training pairs a step (the runs' key gets /bBATCH when not 4)")
     p.add_argument("--jobs", type=int, default=2, help="runs at once, one thread each")
     p.add_argument("--results", default="benchmarks/results/feature_matching.json")
     p.add_argument("--table-steps", default="0,100,300")
     p.add_argument("--table", action="store_true")
-    p.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
+    p.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
-        _child(args.child[0], float(args.child[1]), int(args.child[2]), int(args.child[3]), int(args.child[4]))
+        _child(args.child[0], float(args.child[1]), int(args.child[2]), int(args.child[3]), int(args.child[4]), int(args.child[5]))
         return
     path = Path(args.results)
     results = json.loads(path.read_text()) if path.is_file() else {}
@@ -139,7 +141,7 @@ def main() -> None:
         while jobs or active:
             while jobs and len(active) < args.jobs:
                 spec, lr, seed = jobs.pop(0)
-                command = [sys.executable, __file__, "--child", spec, lr, seed, str(args.steps), str(args.every)]
+                command = [sys.executable, __file__, "--child", spec, lr, seed, str(args.steps), str(args.every), str(args.batch)]
                 active.append(((spec, lr, seed), subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, text=True,
                                                                   env={**os.environ, "OMP_NUM_THREADS": "1"})))
             key, process = active.pop(0)
@@ -148,8 +150,9 @@ def main() -> None:
                 sys.exit(f"run {key} failed")
             done[key] = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         for (spec, lr, seed), points in sorted(done.items()):
-            runs = [r for r in results.get(f"{spec}@{lr}", []) if r["seed"] != int(seed)]
-            results[f"{spec}@{lr}"] = sorted([*runs, {"seed": int(seed), "steps": args.steps, "points": points}],
+            key = f"{spec}@{lr}" + (f"/b{args.batch}" if args.batch != 4 else "")
+            runs = [r for r in results.get(key, []) if r["seed"] != int(seed)]
+            results[key] = sorted([*runs, {"seed": int(seed), "steps": args.steps, "points": points}],
                                              key=lambda r: r["seed"])
         path.write_text(json.dumps(results, indent=1) + "\n")
     print(table(results, [int(s) for s in args.table_steps.split(",")]))
