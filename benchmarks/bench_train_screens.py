@@ -42,6 +42,7 @@ SCREENS: dict[str, tuple[str, dict]] = {
     "combo": ("noams + lr4 + head10 + nodecay", {"amsgrad": False, "lr": 4e-3, "head_lr": 10.0, "nodecay": True}),
     "w8": ("rounds 1-2 weighted towards 1/8, the correlation's scale",
            {"weights": [[0.16, 0.16, 0.16, 0.32, 0.08, 0.04, 0.02], [0.32, 0.32, 0.16, 0.16, 0.04, 0.02, 0.01]]}),
+    # (the schedule's reset_each_round, on in the synthetic schedule since training revision 4: now the default)
     "reset": ("a fresh Adam state at each round, as the released code's one run per round", {"reset": True}),
     "match": ("the matching loss (weight 1) in rounds 1-3", {"matching": 1.0}),
     "feat5": ("5x the learning rate for the feature extractor (extract_network)", {"feature_lr": 5.0}),
@@ -77,12 +78,12 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
             rounds = [dataclasses.replace(r, matching=patch["matching"]) if i < 3 else r for i, r in enumerate(rounds)]
         if patch.get("nodecay"):
             rounds = [dataclasses.replace(r, lr_decay_every=10**6) if i < 3 else r for i, r in enumerate(rounds)]
-        return dataclasses.replace(s, rounds=tuple(rounds), amsgrad=patch.get("amsgrad", s.amsgrad))
+        return dataclasses.replace(s, rounds=tuple(rounds), amsgrad=patch.get("amsgrad", s.amsgrad),
+                                   reset_each_round=patch.get("reset", s.reset_each_round))
 
     schedule_module.BUILTIN["synthetic"] = patched_schedule
     if "head_lr" in patch or "feature_lr" in patch:
-        scaled = {"pred_": patch["head_lr"]} if "head_lr" in patch else {"extract_network.": patch["feature_lr"]}
-        (part, scale), = scaled.items()
+        part, scale = ("pred_", patch["head_lr"]) if "head_lr" in patch else ("extract_network.", patch["feature_lr"])
 
         class ScaledAdam(torch.optim.Adam):
             def step(self, closure=None):
@@ -101,16 +102,6 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
                               betas=schedule.betas, amsgrad=schedule.amsgrad, weight_decay=schedule.weight_decay, fused=True)
 
         trainer_module.make_optimizer = make_optimizer
-    if patch.get("reset"):
-        run_round = trainer_module.Trainer._run_round
-
-        def fresh_state_each_round(self, on_epoch_end):
-            p = self.position
-            if p.round > 0 and p.epoch == 0 and p.step == 0:
-                self.optimizer.state.clear()
-            return run_round(self, on_epoch_end)
-
-        trainer_module.Trainer._run_round = fresh_state_each_round
     point = trainer_module.Trainer._curve_point
     start = time.time()
 
