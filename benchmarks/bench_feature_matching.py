@@ -11,6 +11,7 @@ pixels. A step costs a tenth of a full training step, so this says in seconds ho
 features need at best: a full run cannot match before its features do.
 
     python benchmarks/bench_feature_matching.py --lrs 2e-3,1e-2 --seeds 0,1,2 --steps 300
+    python benchmarks/bench_feature_matching.py --normalize channels   # the correlation standardised over channels
     python benchmarks/bench_feature_matching.py --table
 """
 
@@ -41,10 +42,13 @@ def _batch(stage, indices, split: str = "train"):
 
 
 def _volume(model, left, right):
-    from fadnet_nas.model.correlation import correlation
+    from fadnet_nas.model.correlation import correlation, standardise_channels
 
     name = model.extract_network.skip_names[model.cunet.level]
-    return correlation(model.extract_network(left)[name], model.extract_network(right)[name], model.cunet.displacements)
+    features = [model.extract_network(view)[name] for view in (left, right)]
+    if model.cunet.normalize:  # correlation.normalize: channels, as RB-NetC computes it
+        features = [standardise_channels(f) for f in features]
+    return correlation(*features, model.cunet.displacements)
 
 
 def _argmax_error(volume, disparity, valid, stride: int, max_disp: float) -> tuple[float, float]:
@@ -61,7 +65,7 @@ def _argmax_error(volume, disparity, valid, stride: int, max_disp: float) -> tup
     return float((guess - gt).abs()[mask].mean()), float((gt[mask] - gt[mask].median()).abs().mean())
 
 
-def _child(spec_name: str, lr: float, seed: int, steps: int, every: int, batch: int) -> None:
+def _child(spec_name: str, lr: float, seed: int, steps: int, every: int, batch: int, normalize: str) -> None:
     import torch
 
     from fadnet_nas import build_model, variant
@@ -70,6 +74,8 @@ def _child(spec_name: str, lr: float, seed: int, steps: int, every: int, batch: 
 
     torch.set_num_threads(1)
     spec = variant(spec_name)
+    if normalize != "none":
+        spec = spec.replace(correlation={"normalize": normalize})
     torch.manual_seed(seed)
     model = build_model(spec).train()
     stride = 2 ** spec.correlation_level
@@ -123,14 +129,17 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--every", type=int, default=50)
     p.add_argument("--batch", type=int, default=4, help="training pairs a step (the runs' key gets /bBATCH when not 4)")
+    p.add_argument("--normalize", default="none", choices=("none", "channels"),
+                   help="the spec's correlation.normalize (the runs' key gets /channels when set)")
     p.add_argument("--jobs", type=int, default=2, help="runs at once, one thread each")
     p.add_argument("--results", default="benchmarks/results/feature_matching.json")
     p.add_argument("--table-steps", default="0,100,300")
     p.add_argument("--table", action="store_true")
-    p.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
+    p.add_argument("--child", nargs=7, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
-        _child(args.child[0], float(args.child[1]), int(args.child[2]), int(args.child[3]), int(args.child[4]), int(args.child[5]))
+        _child(args.child[0], float(args.child[1]), int(args.child[2]), int(args.child[3]), int(args.child[4]), int(args.child[5]),
+               args.child[6])
         return
     path = Path(args.results)
     results = json.loads(path.read_text()) if path.is_file() else {}
@@ -141,7 +150,8 @@ def main() -> None:
         while jobs or active:
             while jobs and len(active) < args.jobs:
                 spec, lr, seed = jobs.pop(0)
-                command = [sys.executable, __file__, "--child", spec, lr, seed, str(args.steps), str(args.every), str(args.batch)]
+                command = [sys.executable, __file__, "--child", spec, lr, seed, str(args.steps), str(args.every), str(args.batch),
+                           args.normalize]
                 active.append(((spec, lr, seed), subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, text=True,
                                                                   env={**os.environ, "OMP_NUM_THREADS": "1"})))
             key, process = active.pop(0)
@@ -151,6 +161,7 @@ def main() -> None:
             done[key] = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         for (spec, lr, seed), points in sorted(done.items()):
             key = f"{spec}@{lr}" + (f"/b{args.batch}" if args.batch != 4 else "")
+            key += f"/{args.normalize}" if args.normalize != "none" else ""
             runs = [r for r in results.get(key, []) if r["seed"] != int(seed)]
             results[key] = sorted([*runs, {"seed": int(seed), "steps": args.steps, "points": points}],
                                              key=lambda r: r["seed"])

@@ -58,6 +58,21 @@ def _backward(ctx, grad: Tensor):  # noqa: ANN001, ANN202 - signature fixed by t
 correlation.register_autograd(_backward, setup_context=_setup_context)
 
 
+def standardise_channels(features: Tensor, eps: float = 1e-3) -> Tensor:
+    """Each pixel's features made zero-mean over channels and divided by their RMS (plus ``eps``).
+
+    The correlation of standardised features (``correlation.normalize: channels`` in a spec) is a
+    Pearson correlation over channels. The released correlation multiplies features that a ReLU has
+    made non-negative, so its value at a displacement grows with how strongly the right view's
+    features respond there, whatever their pattern: at initialisation its argmax is farther from
+    the truth than a constant guess, and the features need hundreds of steps to learn to match.
+    Standardised, only the pattern across channels counts. ``eps`` keeps a flat pixel (all channels
+    equal) at zero instead of amplifying its rounding noise.
+    """
+    centred = features - features.mean(1, keepdim=True)
+    return centred / (centred.pow(2).mean(1, keepdim=True).sqrt() + eps)
+
+
 def correlation_macs(left_shape: tuple[int, ...], displacements: int) -> int:
     """Multiply-accumulates of one correlation: one per channel, row and valid (x, i) pair."""
     batch, channels, height, width = left_shape

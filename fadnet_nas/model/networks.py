@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from ..spec import Spec
 from .blocks import LEAKY_SLOPE, conv, deconv, disparity_relu, encoder_block, iconv, predict, upflow
-from .correlation import correlation, correlation_standard_ops
+from .correlation import correlation, correlation_standard_ops, standardise_channels
 
 NUM_SCALES = 7  # outputs at 1/1 … 1/64
 
@@ -137,6 +137,8 @@ class RBNetC(Decoder):
     def __init__(self, spec: Spec) -> None:
         super().__init__()
         self.displacements = spec.correlation_range
+        #: standardise each pixel's features over channels before correlating (``correlation.normalize: channels``)
+        self.normalize = spec.correlation.normalize == "channels"
         #: compute the correlation with standard operators (for exporters; see correlation_standard_ops)
         self.standard_ops = False
         #: the correlation volume of the last call, before its activation (FADNet.forward hands it on, then clears it)
@@ -165,7 +167,10 @@ class RBNetC(Decoder):
         if autocast_on(left_top):
             # a mean of products whose differences between displacements are what matching reads: float32
             left_top, right_top = left_top.float(), right_top.float()
-        volume = correlate(left_top, right_top, self.displacements)
+        if self.normalize:
+            volume = correlate(standardise_channels(left_top), standardise_channels(right_top), self.displacements)
+        else:
+            volume = correlate(left_top, right_top, self.displacements)
         self.last_correlation = volume if self.training else None
         corr = F.leaky_relu(volume, LEAKY_SLOPE)
         x = getattr(self, self.post_correlation)(torch.cat((self.conv_redir(left_top), corr), 1))

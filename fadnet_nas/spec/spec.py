@@ -38,6 +38,8 @@ DEFAULT_REDIR_CHANNELS = 2
 CORRELATION_STRIDES = (4, 8, 16)
 #: The released models provision the conv after the correlation for this max disparity.
 PROVISIONED_MAX_DISP = 400
+#: ``correlation.normalize`` values: the released correlation, or features standardised over channels first.
+CORRELATION_NORMALIZATIONS = ("none", "channels")
 BLOCK_KINDS = ("residual", "plain")
 NUM_LEVELS = 6
 #: Upper bounds of the values that size memory, far above any published variant (and MAX_RATIO).
@@ -54,11 +56,23 @@ class CorrelationSpec:
     ``stride`` is the feature level (4, 8 or 16 for 1/4, 1/8, 1/16). ``range`` and
     ``provisioned_range`` left as ``None`` are derived from ``max_disp``; see
     :meth:`Spec.correlation_range` and :meth:`Spec.provisioned_range`.
+
+    ``normalize`` is ``None`` (or ``"none"``) for the released correlation, the mean over channels of
+    the two views' feature products, or ``"channels"``: each pixel's features are first made zero-mean
+    and unit-RMS over their channels, so the correlation is a Pearson correlation over channels in
+    [-1, 1] (:func:`fadnet_nas.model.correlation.standardise_channels`). Released weights are trained
+    without it; a network trained from scratch matches hundreds of steps earlier with it
+    (``benchmarks/README.md``, "matching from the first hundred steps").
     """
 
     stride: int = 8
     range: int | None = None
     provisioned_range: int | None = None
+    normalize: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.normalize == "none":  # the released correlation, spelt out
+            object.__setattr__(self, "normalize", None)
 
 
 @dataclass(frozen=True)
@@ -139,6 +153,8 @@ class Spec:
                 "stride": self.correlation.stride,
                 "range": self.correlation_range,
                 "provisioned_range": self.provisioned_range,
+                # only when set: the released correlation's networks keep the hashes they had before the key
+                **({"normalize": self.correlation.normalize} if self.correlation.normalize is not None else {}),
             },
             "max_disp": self.max_disp,
             "block": self.block,
@@ -232,6 +248,8 @@ def validate(spec: Spec, source: str = "<spec>", base_dir: Path | None = None) -
     if isinstance(corr.stride, bool) or corr.stride not in CORRELATION_STRIDES:
         raise corr_fields.fail("stride", "the encoder offers correlation at 1/4, 1/8 or 1/16 "
                                          f"(stride 4, 8 or 16), got {corr.stride!r}")
+    if corr.normalize is not None:
+        corr_fields.choice("normalize", corr.normalize, CORRELATION_NORMALIZATIONS)
     if corr.range is not None:
         corr_fields.integer("range", corr.range, maximum=MAX_DISP)
     if corr.provisioned_range is not None:

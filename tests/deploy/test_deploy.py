@@ -98,3 +98,16 @@ def test_the_parity_check_fails_on_nan_weights(tmp_path, capsys):
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {out}: the model's output is not finite"), captured.err
     assert "OUTSIDE" not in captured.out
+
+
+def test_a_normalised_correlation_exports_and_runs_like_pytorch(tmp_path, pair):
+    import fadnet_nas
+
+    torch.manual_seed(0)
+    spec = fadnet_nas.variant("fadnet-t").replace(name="t-ncc", correlation={"normalize": "channels"})
+    model = fadnet_nas.build_model(spec).eval()
+    left, right = pair(64, 128)
+    path = export_onnx(model, tmp_path / "m.onnx", 64, 128)
+    with torch.no_grad():
+        reference = model(left, right)
+    assert ((_ort(path, left, right) - reference).abs().max() / reference.abs().max()).item() < 1e-4

@@ -156,3 +156,40 @@ def test_eval_runs_channels_last_and_training_runs_nchw():
     assert model.extract_network.conv1[0].weight.is_contiguous(memory_format=torch.channels_last)
     model.train()
     assert model.extract_network.conv1[0].weight.is_contiguous()
+
+
+def test_a_normalised_correlation_is_a_pearson_correlation_over_channels():
+    from fadnet_nas.model.correlation import correlation, standardise_channels
+
+    gen = torch.Generator().manual_seed(0)
+    left, right = torch.rand(2, 16, 3, 12, generator=gen), torch.rand(2, 16, 3, 12, generator=gen)
+    volume = correlation(standardise_channels(left, eps=0.0), standardise_channels(right, eps=0.0), 4)
+    for i in range(4):
+        a, b = left[:, :, :, i:], right[:, :, :, : 12 - i]
+        a, b = a - a.mean(1, keepdim=True), b - b.mean(1, keepdim=True)
+        pearson = (a * b).sum(1) / (a.norm(dim=1) * b.norm(dim=1))
+        torch.testing.assert_close(volume[:, i, :, i:], pearson)
+    # blind to each pixel's brightness and contrast: what the released correlation reads as a match
+    scale, offset = torch.rand(2, 1, 3, 12, generator=gen) * 5 + 0.1, torch.randn(2, 1, 3, 12, generator=gen)
+    brighter = correlation(standardise_channels(left, 0.0), standardise_channels(right * scale + offset, 0.0), 4)
+    torch.testing.assert_close(brighter, volume)
+    assert not torch.allclose(correlation(left, right * scale + offset, 4), correlation(left, right, 4), atol=1e-2)
+    assert standardise_channels(torch.ones(1, 8, 2, 2)).abs().max() == 0  # a flat pixel stays zero
+
+
+def test_a_normalised_correlation_builds_trains_and_takes_the_same_weights(tiny_spec):
+    spec = tiny_spec.replace(correlation={"normalize": "channels"})
+    torch.manual_seed(0)
+    released = fadnet_nas.build_model(tiny_spec).eval()
+    model = fadnet_nas.build_model(spec).eval()
+    model.load_state_dict(released.state_dict())  # the same parameters: the normalisation has none
+    left, right = torch.randn(1, 3, 64, 128), torch.randn(1, 3, 64, 128)
+    with torch.no_grad():
+        _, _, volume = model.train()(left, right, return_correlation=True)
+        _, _, released_volume = released.train()(left, right, return_correlation=True)
+    assert volume.abs().max() <= 1.0 + 1e-5 < released_volume.abs().max()
+    model.train()
+    initial, final = model(torch.randn(2, 3, 64, 128), torch.randn(2, 3, 64, 128))
+    sum(o.mean() for o in initial + final).backward()
+    grad = model.extract_network.conv1[0].weight.grad
+    assert torch.isfinite(grad).all() and grad.abs().sum() > 0

@@ -9,7 +9,7 @@ import yaml
 
 import fadnet_nas
 from fadnet_nas import SpecError, load_spec
-from fadnet_nas.spec import dumps_spec
+from fadnet_nas.spec import dump_spec, dumps_spec
 from fadnet_nas.spec.published import PUBLISHED
 
 from ..helpers import ROOT, reference_file, run_cli
@@ -66,6 +66,19 @@ def test_content_hash_identifies_the_network_not_the_name():
     assert spec.replace(block="plain").content_hash != spec.content_hash
     # searches use the hash as a cache key across runs: it must not drift between releases
     assert fadnet_nas.variant("fadnet-t").content_hash == "34afa66492240b3b"
+    # the correlation's normalisation is part of the network; "none" is the released correlation spelt out
+    normalised = spec.replace(correlation={"normalize": "channels"})
+    assert normalised.content_hash != spec.content_hash
+    assert spec.replace(correlation={"normalize": "none"}).content_hash == spec.content_hash
+    assert spec.replace(correlation={"normalize": "none"}) == spec
+
+
+def test_a_normalised_correlation_round_trips(tmp_path):
+    spec = fadnet_nas.variant("fadnet-t").replace(name="t-ncc", correlation={"normalize": "channels"})
+    dump_spec(spec, tmp_path / "t.yaml")
+    assert "normalize: channels" in (tmp_path / "t.yaml").read_text()
+    assert load_spec(tmp_path / "t.yaml") == spec
+    assert "normalize" not in yaml.safe_dump(fadnet_nas.variant("fadnet-t").to_dict())
 
 
 def test_replace_validates():
@@ -97,6 +110,8 @@ BAD_SPECS = [
     ({"name": "x", "correlation": {"stride": 3}}, "correlation.stride"),
     ({"name": "x", "correlation": {"range": 70}}, "correlation.range: 70 displacements do not fit the 64 feature columns"),
     ({"name": "x", "correlation": {"range": 50, "provisioned_range": 45}}, "exceeds correlation.provisioned_range 45"),
+    ({"name": "x", "correlation": {"normalize": "layer"}}, "correlation.normalize: expected one of ['none', 'channels'], got 'layer'"),
+    ({"name": "x", "correlation": {"normalize": True}}, "correlation.normalize: expected one of"),
     ({"name": "x", "block": "dense"}, "block: expected one of"),
     ({"name": "x", "min_input_width": 500}, "min_input_width: must be a multiple of 64"),
     ({"name": 5}, "name: expected a string"),
