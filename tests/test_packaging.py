@@ -52,8 +52,8 @@ def installed(tmp_path_factory) -> tuple[Path, Path, Path]:
 def test_the_wheel_carries_specs_spaces_and_profiles(installed):
     names = set(zipfile.ZipFile(installed[0]).namelist())
     for variant in ("fadnet-t", "fadnet-s", "fadnet-m", "fadnet++"):
-        assert f"fadnet_nas/spaces/{variant}.yaml" in names
-    assert "fadnet_nas/spaces/ratio-pairs.yaml" in names
+        assert f"fadnet_nas/spaces/{variant}.yaml" in names and f"fadnet_nas/spaces/{variant}-ncc.yaml" in names
+    assert "fadnet_nas/spaces/ratio-pairs.yaml" in names and "fadnet_nas/spaces/ratio-pairs-ncc.yaml" in names
     for device in ("rtx2070", "p40", "t4", "v100", "tx2", "agx"):
         assert f"fadnet_nas/cost/device_profiles/{device}.yaml" in names
 
@@ -68,7 +68,7 @@ def test_variants_spaces_and_profiles_are_found_from_another_folder(installed):
     where, ratio, variants, spaces, profiles = json.loads(result.stdout)
     assert str(python.parent.parent) in where and str(ROOT) not in where  # the installed copy, not the checkout
     assert ratio == 4 and {"fadnet-t", "fadnet-s", "fadnet-m", "fadnet++"} <= set(variants)
-    assert spaces == ["ratio-pairs"] and "agx" in profiles
+    assert spaces == ["ratio-pairs-ncc", "ratio-pairs"] and "agx" in profiles
 
 
 def test_info_predicts_on_a_builtin_profile_through_the_console_script(installed):

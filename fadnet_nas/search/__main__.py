@@ -23,7 +23,7 @@ from ..deploy.runtime import check_runtime
 from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
-from ..spec.space import resolve_space_path
+from ..spec.space import DEFAULT_SPACE, resolve_space_path
 from ..supernet.store import AMP_CHOICES
 from ..supernet.training import Sandwich
 from .accuracy import (
@@ -85,8 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     cli.add_export_arguments(p)
     cli.add_runtime_arguments(p, "candidates run: their latency is that backend's (a --device profile must have been "
                                  "measured the same way; a space's precision choices replace --precision)")
-    p.add_argument("--space", default="ratio-pairs", metavar="FILE",
-                   help="search-space file, or the name of a bundled one (ratio-pairs)")
+    p.add_argument("--space", default=DEFAULT_SPACE, metavar="FILE",
+                   help=f"search-space file, or the name of a bundled one ({DEFAULT_SPACE}: the ratios with a normalised "
+                        "correlation; ratio-pairs: with the released one)")
     p.add_argument("--trials", type=cli.positive_int, default=None,
                    help=f"finished trials the study should hold (all workers together; default {DEFAULT_TRIALS}, "
                         f"--quick {QUICK['trials']})")

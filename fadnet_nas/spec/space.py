@@ -33,6 +33,10 @@ RATIO_PARAMS = ("encoder_ratio", "decoder_ratio")
 #: The non-spec dimension a space may search, and the values it may take.
 PRECISION_PARAM = "precision"
 PRECISION_CHOICES = ("fp32", "bf16")
+#: The space the search and supernet commands use when given none: the ratio pairs over FADNet++ with a
+#: normalised correlation (``spaces/ratio-pairs-ncc.yaml``), whose supernet learns to match within the main
+#: job's minutes; ``ratio-pairs`` is the same space over the released correlation.
+DEFAULT_SPACE = "ratio-pairs-ncc"
 #: The largest encoder or decoder ratio a spec or a space may name: 4x the largest published one.
 MAX_RATIO = 64
 

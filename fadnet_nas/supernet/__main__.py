@@ -26,7 +26,7 @@ from ..cost import resolve_device
 from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from ..search.accuracy import SCORE_SAMPLES, SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
-from ..spec.space import resolve_space_path
+from ..spec.space import DEFAULT_SPACE, resolve_space_path
 from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
 from .training import Sandwich
 
@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.parser("python -m fadnet_nas.supernet", __doc__)
     cli.add_common_arguments(p, size=(576, 960), size_help="the resolution --budget-ms is priced at", progress=True,
                              json_output=True)
-    p.add_argument("--space", default="ratio-pairs", metavar="FILE", help="search space whose pairs it covers (ratio-pairs)")
+    p.add_argument("--space", default=DEFAULT_SPACE, metavar="FILE", help=f"search space whose pairs it covers ({DEFAULT_SPACE})")
     cover = p.add_mutually_exclusive_group(required=True)
     cover.add_argument("--budget-ms", type=cli.finite_positive_float,
                        help="cover the pairs of the space that could meet this latency on --target")

@@ -84,7 +84,8 @@ def test_quick_run_on_the_default_space_starts_with_the_published_ladder(tmp_pat
             "--out", str(tmp_path / "studies"), "--no-progress", "--study-name", "s", "--accuracy", "proxy"]
     assert fadnet_nas.cli.run(search_main, args) == 0
     trials = _study(tmp_path).trials
-    assert [t.user_attrs.get("published") for t in trials] == ["fadnet-t", "fadnet-s", "fadnet-m", "fadnet++"]
+    # the default space's base has the normalised correlation: its ladder is the published widths' twins
+    assert [t.user_attrs.get("published") for t in trials] == ["fadnet-t-ncc", "fadnet-s-ncc", "fadnet-m-ncc", "fadnet++-ncc"]
     assert [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials] == [(2, 1), (4, 4), (8, 8), (16, 16)]
     best = fadnet_nas.load_spec(tmp_path / "studies" / "best.yaml")
     assert (best.encoder_ratio, best.decoder_ratio) == (2, 1)  # the only published variant within 66 ms on agx

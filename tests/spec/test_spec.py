@@ -19,7 +19,12 @@ def test_bundled_variants_are_named():
     # ratios and parameter counts of each published variant: tests/spec/test_published.py
     assert set(PUBLISHED) <= set(fadnet_nas.list_variants())
     assert not hasattr(fadnet_nas, "variant_names")  # one public name per function: list_variants
-    assert "ratio-pairs" not in fadnet_nas.list_variants() and fadnet_nas.list_spaces() == ["ratio-pairs"]
+    assert "ratio-pairs" not in fadnet_nas.list_variants() and fadnet_nas.list_spaces() == ["ratio-pairs-ncc", "ratio-pairs"]
+    # each published variant has a twin with the normalised correlation: the same network otherwise
+    for name in PUBLISHED:
+        twin = fadnet_nas.variant(f"{name}-ncc")
+        assert twin.correlation.normalize == "channels"
+        assert twin.replace(name=name, correlation={"normalize": "none"}) == fadnet_nas.variant(name)
 
 
 def _reference_shapes() -> dict[str, dict[str, tuple[int, ...]]]:
