@@ -24,7 +24,7 @@ run: install
 	$(PY) -m fadnet_nas.search --budget-ms 66 --device agx
 
 train: install
-	$(PY) -m fadnet_nas.train --spec spaces/fadnet-t.yaml --out runs/fadnet-t-synthetic $(if $(wildcard runs/fadnet-t-synthetic/last.pth),--resume,)
+	$(PY) -m fadnet_nas.train --spec spaces/fadnet-t-ncc.yaml --out runs/fadnet-t-ncc-synthetic $(if $(wildcard runs/fadnet-t-ncc-synthetic/last.pth),--resume,)
 
 lint: install
 	$(PY) -m ruff check .

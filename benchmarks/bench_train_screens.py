@@ -28,6 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 #: the stages of the synthetic preset with every round as round 4 (the validation's scenes)
 _LAST_STAGE = {"min_objects": 2, "max_objects": 5, "photometric": 1.0, "weak_texture": 0.25, "repetitive": 0.5, "slant": 1.0}
+_NCC = {"correlation": {"normalize": "channels"}}
 #: name -> (what it changes, the patch)
 SCREENS: dict[str, tuple[str, dict]] = {
     "default": ("the synthetic schedule as it is", {}),
@@ -47,6 +48,9 @@ SCREENS: dict[str, tuple[str, dict]] = {
     "match": ("the matching loss (weight 1) in rounds 1-3", {"matching": 1.0}),
     "feat5": ("5x the learning rate for the feature extractor (extract_network)", {"feature_lr": 5.0}),
     "feat5m": ("feat5 + the matching loss (weight 1) in rounds 1-3", {"feature_lr": 5.0, "matching": 1.0}),
+    # the spec's correlation.normalize: channels (each pixel's features zero-mean, unit-RMS over channels)
+    "stdcorr": ("correlation.normalize: channels (features standardised over channels)", {"spec": _NCC}),
+    "stdcorrm": ("stdcorr + the matching loss (weight 1) in rounds 1-3", {"spec": _NCC, "matching": 1.0}),
 }
 
 
@@ -65,6 +69,12 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
     if "stage_update" in patch:
         stages = list(synthetic.PRESETS["default"])
         synthetic.PRESETS["default"] = tuple({**s, **patch["stage_update"]} if i < len(stages) - 1 else s for i, s in enumerate(stages))
+    spec_path = "spaces/fadnet-t.yaml"
+    if "spec" in patch:  # a spec change: the run trains FADNet-T with it, from a spec file beside the run's folder
+        from fadnet_nas import dump_spec, variant
+
+        spec_path = f"{out}.yaml"
+        dump_spec(variant("fadnet-t").replace(name=f"fadnet-t-{name}", **patch["spec"]), spec_path)
     built_in = schedule_module.synthetic_schedule
 
     def patched_schedule():
@@ -113,7 +123,7 @@ def _child(name: str, seed: int, limit: int, out: str) -> None:
             os._exit(0)
 
     trainer_module.Trainer._curve_point = reported_point
-    sys.exit(main(["--spec", "spaces/fadnet-t.yaml", "--seed", str(seed), "--out", out, "--no-progress"]))
+    sys.exit(main(["--spec", spec_path, "--seed", str(seed), "--out", out, "--no-progress"]))
 
 
 def _points(log: Path) -> list[dict]:

@@ -30,6 +30,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the spec ``make train`` trains
+MAKE_TRAIN_SPEC = "spaces/fadnet-t-ncc.yaml"
 
 
 def constant_on(seed: int, samples: int, size: tuple[int, int]) -> float:
@@ -45,11 +47,12 @@ def run_folder(runs: Path, experiment: str, seed: int) -> Path:
     return runs / f"{experiment}-seed{seed}"
 
 
-def launch(runs: Path, experiment: str, seed: int, extra: list[str], threads: int) -> subprocess.Popen | None:
+def launch(runs: Path, experiment: str, seed: int, extra: list[str], threads: int, spec: str = MAKE_TRAIN_SPEC
+           ) -> subprocess.Popen | None:
     folder = run_folder(runs, experiment, seed)
     if (folder / "summary.json").is_file():
         return None
-    command = [sys.executable, "-m", "fadnet_nas.train", "--spec", "spaces/fadnet-t.yaml", "--seed", str(seed),
+    command = [sys.executable, "-m", "fadnet_nas.train", "--spec", spec, "--seed", str(seed),
                "--out", str(folder), "--no-progress", *extra]
     if (folder / "last.pth").is_file():
         command.append("--resume")
@@ -116,6 +119,7 @@ def main() -> None:
     p.add_argument("--below", type=float, default=0.9)
     p.add_argument("--results", default="benchmarks/results/train_seeds.json")
     p.add_argument("--table", action="store_true", help="print the table of --results and exit")
+    p.add_argument("--spec", default=MAKE_TRAIN_SPEC, help=f"the runs' --spec (default: {MAKE_TRAIN_SPEC}, what make train trains)")
     p.add_argument("--schedule", default=None, help="the runs' --schedule (default: train's own)")
     p.add_argument("--amp", choices=("auto", "on", "off"), default=None, help="the runs' --amp (default: train's own)")
     p.add_argument("extra", nargs="*", help="after --: more arguments of python -m fadnet_nas.train")
@@ -134,7 +138,7 @@ def main() -> None:
         active: list[subprocess.Popen] = []
         while pending or active:
             while pending and len(active) < args.jobs:
-                process = launch(runs, args.experiment, pending.pop(0), args.extra, args.threads)
+                process = launch(runs, args.experiment, pending.pop(0), args.extra, args.threads, args.spec)
                 if process is not None:
                     active.append(process)
             time.sleep(5)
@@ -143,7 +147,7 @@ def main() -> None:
                 if process.returncode:
                     raise SystemExit(f"a run failed (exit {process.returncode}): {' '.join(process.args)}")
         results[args.experiment] = [collect(runs, args.experiment, s, steps, args.below) for s in seeds]
-        results[args.experiment + ":command"] = " ".join(["python -m fadnet_nas.train --spec spaces/fadnet-t.yaml", *args.extra])
+        results[args.experiment + ":command"] = " ".join(["python -m fadnet_nas.train --spec", args.spec, *args.extra])
         results_path.parent.mkdir(parents=True, exist_ok=True)
         results_path.write_text(json.dumps(results, indent=1) + "\n")
     print(table({k: v for k, v in results.items() if ":" not in k}, steps))  # name:command, name:note are strings
