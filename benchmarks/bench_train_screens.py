@@ -51,6 +51,8 @@ SCREENS: dict[str, tuple[str, dict]] = {
     # the spec's correlation.normalize: channels (each pixel's features zero-mean, unit-RMS over channels)
     "stdcorr": ("correlation.normalize: channels (features standardised over channels)", {"spec": _NCC}),
     "stdcorrm": ("stdcorr + the matching loss (weight 1) in rounds 1-3", {"spec": _NCC, "matching": 1.0}),
+    "stdcorr-lr4": ("stdcorr + learning rate 4e-3", {"spec": _NCC, "lr": 4e-3}),
+    "stdcorr-feat5": ("stdcorr + 5x the learning rate for the feature extractor", {"spec": _NCC, "feature_lr": 5.0}),
 }
 
 
