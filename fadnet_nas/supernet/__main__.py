@@ -42,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", default="agx",
                    help="device or profile --budget-ms is priced on (as search --device; default agx)")
     p.add_argument("--data", default="synthetic", help="training data (as train --data; default: the embedded synthetic set)")
-    p.add_argument("--schedule", default="synthetic", help="schedule YAML file or built-in (default synthetic)")
+    p.add_argument("--schedule", default=SupernetSettings.schedule,
+                   help=f"schedule YAML file or built-in (default {SupernetSettings.schedule}: the synthetic one at a "
+                        "supernet's rate, 2e-3)")
     p.add_argument("--train-height", type=cli.pixels, default=SupernetSettings.crop[0], help="training crop height")
     p.add_argument("--train-width", type=cli.pixels, default=SupernetSettings.crop[1], help="training crop width")
     p.add_argument("--batch-size", type=cli.positive_int, default=SupernetSettings.batch_size, help="samples per step per process")

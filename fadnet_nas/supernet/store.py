@@ -53,7 +53,8 @@ class SupernetSettings:
     base: Spec
     pairs: tuple[Pair, ...]
     data: str = "synthetic"
-    schedule: str = "synthetic"
+    #: a built-in schedule or a schedule file; the default, the synthetic schedule at a sandwich's stable rate
+    schedule: str = "synthetic-supernet"
     #: steps in all, the schedule scaled to them in its own proportions (None: the schedule's own length)
     steps: int | None = 450
     crop: tuple[int, int] = (128, 256)

@@ -16,11 +16,12 @@ from .config import TRAIN_BACKENDS, TrainConfig
 from .front import Front, FrontVariant, VariantRun, front_table, load_front, plan_front, train_front
 from .losses import fadnet_loss, matching_loss, multiscale_loss
 from .metrics_log import summary_table
-from .schedule import BUILTIN, Schedule, dump_schedule, load_schedule, sceneflow_schedule, synthetic_schedule
+from .schedule import BUILTIN, Schedule, dump_schedule, load_schedule, sceneflow_schedule, synthetic_schedule, synthetic_supernet_schedule
 from .trainer import TRAINING_REVISION, Trainer
 
 __all__ = [
     "BUILTIN", "TRAINING_REVISION", "TRAIN_BACKENDS", "Front", "FrontVariant", "Schedule", "TrainConfig", "Trainer",
     "VariantRun", "dump_schedule", "fadnet_loss", "front_table", "matching_loss", "load_front", "load_schedule",
-    "multiscale_loss", "plan_front", "sceneflow_schedule", "summary_table", "synthetic_schedule", "train_front",
+    "multiscale_loss", "plan_front", "sceneflow_schedule", "summary_table", "synthetic_schedule", "synthetic_supernet_schedule",
+    "train_front",
 ]

@@ -164,7 +164,13 @@ def sceneflow_schedule() -> Schedule:
     return Schedule(tuple(Round(w, epochs=e) for w, e in zip(PAPER_WEIGHTS, epochs)), name="sceneflow")
 
 
-def synthetic_schedule() -> Schedule:
+#: the synthetic schedule's rate: one network's (:func:`synthetic_schedule`) and a supernet's
+#: (:func:`synthetic_supernet_schedule`)
+SYNTHETIC_LR = 4e-3
+SUPERNET_LR = 2e-3
+
+
+def synthetic_schedule(lr: float = SYNTHETIC_LR, name: str = "synthetic") -> Schedule:
     """The embedded default: the same four rounds, compressed to finish in minutes on a CPU.
 
     Step-based rounds with a larger learning rate (small models on small crops tolerate it),
@@ -177,15 +183,30 @@ def synthetic_schedule() -> Schedule:
     as a round run on its own from the previous round's weights would: Adam's moments and AMSGrad's
     maximum of rounds 1-3, whose loss spreads over the coarse scales, no longer hold back round 4
     (three seeds, ``benchmarks/bench_train_seeds.py``: 0.47x the constant guess against 0.53x).
+    The rate, 4e-3 (2e-3 before): with the normalised correlation of the ``*-ncc`` twins, FADNet-T's
+    validation is below 0.9x the constant guess by step 300 on three seeds of three at 4e-3, two of three
+    at 2e-3 (``benchmarks/bench_train_screens.py``).
     """
     steps = (200, 200, 200, 900)
     decays = (1, 1, 1, 2)  # as the paper's 20/20/20/30 epochs halved every 10: three rates in the last round
-    return Schedule(tuple(Round(w, steps=s, lr=2e-3, lr_decay_every=s // (n + 1))
-                          for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name="synthetic", ema=0.99,
+    return Schedule(tuple(Round(w, steps=s, lr=lr, lr_decay_every=s // (n + 1))
+                          for w, s, n in zip(PAPER_WEIGHTS, steps, decays)), name=name, ema=0.99,
                     ema_warmup=True, reset_each_round=True)
 
 
-BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule}
+def synthetic_supernet_schedule() -> Schedule:
+    """The synthetic schedule at a supernet's rate, 2e-3: a supernet's default (``SupernetSettings.schedule``).
+
+    A sandwich step sums the gradients of three subnets; at the single network's 4e-3 the main job's
+    supernet diverged in round 4, just after the optimizer's reset (its training EPE past 900 px), and with
+    its gradients clipped to a norm of 250 it learnt nothing; at 2e-3 it learns to match
+    (``benchmarks/README.md``, the default run).
+    """
+    return synthetic_schedule(SUPERNET_LR, "synthetic-supernet")
+
+
+BUILTIN = {"sceneflow": sceneflow_schedule, "synthetic": synthetic_schedule,
+           "synthetic-supernet": synthetic_supernet_schedule}
 
 
 def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
@@ -233,7 +254,7 @@ def schedule_from_dict(data: Any, source: str = "<schedule>") -> Schedule:
 
 
 def load_schedule(name_or_path: str) -> Schedule:
-    """A built-in schedule (``sceneflow``, ``synthetic``) or a schedule YAML file."""
+    """A built-in schedule (``sceneflow``, ``synthetic``, ``synthetic-supernet``) or a schedule YAML file."""
     if name_or_path in BUILTIN:
         return BUILTIN[name_or_path]()
     path = Path(name_or_path)

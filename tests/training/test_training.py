@@ -22,7 +22,7 @@ from fadnet_nas import SpecError
 from fadnet_nas.data import CorruptSampleError, SyntheticConfig, build_dataset
 from fadnet_nas.errors import TrainingError
 from fadnet_nas.training.losses import multiscale_loss, pool_ground_truth
-from fadnet_nas.training.schedule import PAPER_WEIGHTS, dump_schedule, load_schedule, sceneflow_schedule
+from fadnet_nas.training.schedule import PAPER_WEIGHTS, SUPERNET_LR, SYNTHETIC_LR, dump_schedule, load_schedule, sceneflow_schedule
 from fadnet_nas.training.trainer import TrainConfig, Trainer
 
 from ..helpers import ROOT, run_cli
@@ -33,9 +33,21 @@ def test_shortened_schedule_compresses_the_lr_decay():
     assert [r.steps for r in short.rounds] == [20] * 4
     # 200 steps halved every 100 -> 20 steps halved every 10; the 900-step round every 300 -> every 7
     assert [r.lr_decay_every for r in short.rounds] == [10, 10, 10, 7]
-    assert short.rounds[0].lr_at(0, 9) == 2e-3 and short.rounds[0].lr_at(0, 10) == 1e-3
+    assert short.rounds[0].lr_at(0, 9) == SYNTHETIC_LR and short.rounds[0].lr_at(0, 10) == SYNTHETIC_LR / 2
     epochs = sceneflow_schedule().with_length(epochs=2)
     assert [r.lr_decay_every for r in epochs.rounds] == [1, 1, 1, 1]
+
+
+def test_a_supernet_trains_the_synthetic_schedule_at_its_own_rate():
+    from fadnet_nas.supernet.store import SupernetSettings
+
+    single, supernet = load_schedule("synthetic"), load_schedule(SupernetSettings.schedule)
+    assert [r.lr for r in single.rounds] == [SYNTHETIC_LR] * 4 and [r.lr for r in supernet.rounds] == [SUPERNET_LR] * 4
+    assert SUPERNET_LR < SYNTHETIC_LR and supernet.name == "synthetic-supernet" != single.name
+    # everything but the rate (and the name) is the synthetic schedule's
+    strip = [dataclasses.replace(r, lr=0.0) for r in single.rounds], [dataclasses.replace(r, lr=0.0) for r in supernet.rounds]
+    assert strip[0] == strip[1]
+    assert dataclasses.replace(single, rounds=(), name="") == dataclasses.replace(supernet, rounds=(), name="")
 
 
 def test_paper_schedule_and_yaml_round_trip(tmp_path):
