@@ -88,3 +88,46 @@ def test_a_data_set_that_calls_nan_ground_truth_valid_is_refused():
     sample["nonocc"] = sample["valid"]
     with pytest.raises(DataError, match="sample odd/0: its valid ground truth holds NaN"):
         evaluate(Zero(), [sample], "custom")
+
+
+def _pair(name: str, height: int, width: int, value: float, seed: int) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    sample = {"left": torch.rand(3, height, width, generator=g), "right": torch.rand(3, height, width, generator=g),
+              "name": name, "disparity": torch.rand(1, height, width, generator=g) * value,
+              "valid": torch.rand(1, height, width, generator=g) > 0.2}
+    sample["nonocc"] = sample["valid"] & (torch.rand(1, height, width, generator=g) > 0.3)
+    return sample
+
+
+@pytest.mark.parametrize("batch_size", [2, 3, 8])
+def test_batched_evaluation_scores_as_one_pair_at_a_time_and_groups_pairs_of_one_size(batch_size):
+    from fadnet_nas.errors import DataError
+    from fadnet_nas.evaluation import evaluate
+
+    class Shapes(torch.nn.Module):  # a per-pair prediction; records the batches it saw
+        def __init__(self):
+            super().__init__()
+            self.seen = []
+
+        def forward(self, left, right):
+            self.seen.append(tuple(left.shape))
+            return (left - right).mean(1, keepdim=True).abs() * 20
+
+    # two sizes, interleaved as a real data set can have them
+    pairs = [_pair(f"p/{i}", *((64, 128) if i in (0, 1, 2, 5, 6) else (64, 64)), 30.0, i) for i in range(7)]
+    one, many = Shapes(), Shapes()
+    single, batched = evaluate(one, pairs, "custom"), evaluate(many, pairs, "custom", batch_size=batch_size)
+    for a, b in ((single.all, batched.all), (single.noc, batched.noc)):
+        assert a.num_images == b.num_images == 7
+        for metric in ("epe", "d1_all", "bad_1", "rms"):
+            assert getattr(b, metric) == pytest.approx(getattr(a, metric), rel=1e-6)
+    assert all(s[0] == 1 for s in one.seen)
+    assert sum(s[0] for s in many.seen) == 7 and max(s[0] for s in many.seen) <= batch_size
+    # no batch mixes sizes: runs of one size are split where the size changes
+    assert len(many.seen) >= 3 and all(s[2:] in ((64, 128), (64, 64)) for s in many.seen)
+    # a bad pair inside a batch is named, not the batch's first
+    pairs[2]["disparity"][0, 0, 0], pairs[2]["valid"][0, 0, 0] = float("nan"), True
+    with pytest.raises(DataError, match="sample p/2: its valid ground truth holds NaN"):
+        evaluate(many, pairs, "custom", batch_size=batch_size)
+    with pytest.raises(ValueError, match="batch_size"):
+        evaluate(many, pairs, "custom", batch_size=0)

@@ -9,11 +9,12 @@ code does); a name outside the registry is scored by EPE on all valid pixels.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, default_collate
 from tqdm import tqdm
 
 from ..data import DATASETS
@@ -41,10 +42,27 @@ class EvaluationResult:
                 "all": self.all.as_dict(), "noc": self.noc.as_dict()}
 
 
+def _batches(dataset: Dataset, count: int, batch_size: int, workers: int) -> Iterator[dict]:
+    """The first ``count`` items of ``dataset`` collated into batches of up to ``batch_size`` consecutive items of one
+    size (a batch ends where the next pair's size differs: real data sets mix sizes)."""
+    loader = DataLoader(torch.utils.data.Subset(dataset, range(count)), batch_size=None, num_workers=workers)
+    group: list[dict] = []
+    for item in loader:
+        if group and (len(group) == batch_size or item["left"].shape != group[0]["left"].shape):
+            yield default_collate(group)
+            group = []
+        group.append(item)
+    if group:
+        yield default_collate(group)
+
+
 def evaluate(model: nn.Module, dataset: Dataset, name: str = "synthetic", device: torch.device | str = "cpu",
              max_disp: float = 192.0, reduction: Reduction = "image", max_samples: int | None = None,
-             progress: bool = False, workers: int = 0) -> EvaluationResult:
+             progress: bool = False, workers: int = 0, batch_size: int = 1) -> EvaluationResult:
     """Eval-mode metrics of ``model`` over ``dataset`` (items from :class:`EvalTransform`).
+
+    ``batch_size``: pairs per forward pass (consecutive pairs of one size); the metrics are per image whatever it is,
+    equal up to floating-point summation order.
 
     >>> # evaluate(model, build_dataset("synthetic:16", "val", EvalTransform()))  # doctest: +SKIP
     """
@@ -56,16 +74,20 @@ def evaluate(model: nn.Module, dataset: Dataset, name: str = "synthetic", device
     every = MetricAccumulator(reduction)
     nonocc = MetricAccumulator(reduction)
     count = len(dataset) if max_samples is None else min(max_samples, len(dataset))
-    loader = DataLoader(torch.utils.data.Subset(dataset, range(count)), batch_size=1, num_workers=workers)
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     try:
         with torch.inference_mode():
-            for batch in tqdm(loader, desc=f"eval {name}", disable=not progress, leave=False):
+            batches = _batches(dataset, count, batch_size, workers)
+            for batch in tqdm(batches, desc=f"eval {name}", disable=not progress, leave=False,
+                              total=-(-count // batch_size)):
                 left, right = batch["left"].to(device), batch["right"].to(device)
                 pred = model(left, right).float().cpu()
                 gt = batch["disparity"]
-                if (batch["valid"] & ~(torch.isfinite(gt) & (gt >= 0))).any():  # NaN, inf or negative where it claims valid ground truth
-                    raise DataError(f"{name}: sample {batch['name'][0]}: its valid ground truth holds NaN, infinite or "
-                                    "negative disparities")
+                bad = (batch["valid"] & ~(torch.isfinite(gt) & (gt >= 0))).flatten(1).any(1)  # NaN, inf or < 0 where valid
+                if bad.any():
+                    raise DataError(f"{name}: sample {batch['name'][int(bad.nonzero()[0])]}: its valid ground truth holds "
+                                    "NaN, infinite or negative disparities")
                 keep = gt < max_disp if cap else torch.ones_like(gt, dtype=torch.bool)
                 every.update(pred, gt, batch["valid"] & keep)
                 nonocc.update(pred, gt, batch["nonocc"] & keep)

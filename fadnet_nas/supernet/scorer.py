@@ -76,6 +76,10 @@ class CachedDataset(Dataset):
         return self._items[index]
 
 
+#: the scorer's validation pairs per forward pass
+SCORE_BATCH = 8
+
+
 @dataclass
 class SupernetScorer:
     """Validation EPE of any (E, D) a supernet covers; ``score(spec)`` is what the search calls."""
@@ -87,6 +91,9 @@ class SupernetScorer:
     device: str = "cpu"
     val_samples: int | None = None
     cache: dict[tuple[int, int, str], float] = field(default_factory=dict)
+    #: validation pairs per forward pass: 8 of the synthetic 128x256 pairs run 1.7-1.9x faster a pair than one at a
+    #: time on a 2-core CPU (E1/D1 and E4/D3); the EPE is per image, equal up to summation order
+    batch_size: int = SCORE_BATCH
 
     def subnet(self, encoder_ratio: int, decoder_ratio: int, name: str | None = None) -> nn.Module:
         """The extracted subnet with recalibrated BN statistics, in eval mode."""
@@ -101,6 +108,6 @@ class SupernetScorer:
             if precision != "fp32":
                 model = prepare(model, Runtime("eager", precision), self.device)
             result = evaluate(model, self.val_data, self.data_name, self.device, self.supernet.spec.max_disp,
-                              max_samples=self.val_samples)
+                              max_samples=self.val_samples, batch_size=self.batch_size)
             self.cache[key] = float(result.all.epe)
         return self.cache[key]
