@@ -5,6 +5,8 @@ A screen is cheaper than `bench_train_seeds.py` (which runs the whole 1500 steps
 library in its own process (the changes below are not options of the command: they are what is being
 tried), stopped at the first learning-curve point at or past ``--limit`` steps. The table gives the
 learning-curve points over the constant guess on the same 16 pairs, per seed, at the steps asked for.
+The patches apply to the built-in synthetic schedule as it is: its rate is 4e-3 since d5608e1, 2e-3 in
+every screen recorded before (so ``default`` and ``stdcorr`` now run at 4e-3, as ``lr4`` and ``stdcorr-lr4`` do).
 
     python benchmarks/bench_train_screens.py --screens default,noams,lr4 --seeds 0,1 --limit 300
     python benchmarks/bench_train_screens.py --table
@@ -35,7 +37,7 @@ SCREENS: dict[str, tuple[str, dict]] = {
     "photo": ("rounds 1-3 with round 4's photometric differences between the views", {"stage_update": {"photometric": 1.0}}),
     "flat": ("no curriculum: every round on round 4's scenes", {"stages": [_LAST_STAGE]}),
     "noams": ("Adam without AMSGrad", {"amsgrad": False}),
-    "lr4": ("learning rate 4e-3 (default 2e-3)", {"lr": 4e-3}),
+    "lr4": ("learning rate 4e-3 (the default was 2e-3 until d5608e1)", {"lr": 4e-3}),
     "lr1": ("learning rate 1e-3", {"lr": 1e-3}),
     "nodecay": ("no halving of the rate within rounds 1-3", {"nodecay": True}),
     "head10": ("10x the learning rate for the disparity heads (pred_*)", {"head_lr": 10.0}),
