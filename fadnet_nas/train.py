@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import os
 import signal
 import sys
@@ -202,11 +203,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                 status, result = _train_one(args, config, train_data, val_data, current, say)
     finally:  # main(argv) called in a process (a test, a notebook) leaves its Ctrl-C handling as it was
         signal.signal(signal.SIGINT, previous)
+        if world_size > 1:  # also after an error, which would otherwise leave the group to the interpreter's exit
+            _leave_process_group(current)
     if result is not None and rank == 0:
         report.result(result)
-    if world_size > 1:
-        dist.destroy_process_group()
     return status
+
+
+def _leave_process_group(current: list[Trainer | None]) -> None:
+    """End the run's process group without the teardown deadlock of Gloo under DDP.
+
+    The last trainer's DistributedDataParallel wrapper holds the process group. Freed after
+    ``destroy_process_group`` (when ``main`` returns), it would destroy the group from the
+    Reducer's destructor, which keeps the GIL while it joins Gloo's worker threads, and a worker
+    still releasing the tensors of the last collective waits for that GIL: the rank hangs after
+    its last line (seen every time with torch 2.13 on a 2-core VM). Freed first, the wrapper only
+    drops a reference, and ``destroy_process_group`` destroys the group with the GIL released.
+    """
+    current[0] = None
+    gc.collect()  # the trainer and its wrapper, whatever reference cycle holds them
+    dist.destroy_process_group()
 
 
 def _train_one(args: argparse.Namespace, config: TrainConfig, train_data: Dataset, val_data: Dataset | None,

@@ -223,6 +223,7 @@ def test_corrupt_samples_are_skipped_and_counted(tmp_path):
 
 
 def test_two_process_ddp_ends_with_identical_weights(tmp_path):
+    # a rank that hangs after its last line (the Gloo teardown deadlock _leave_process_group avoids) times out here
     spec = _tiny_spec_file(tmp_path)
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     result = subprocess.run(
