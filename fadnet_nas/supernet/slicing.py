@@ -118,7 +118,6 @@ class Supernet(FADNet):
         widest = (max(e for e, _ in pairs), max(d for _, d in pairs))
         super().__init__(base.replace(name=f"{base.name}-supernet-e{widest[0]}d{widest[1]}", encoder_ratio=widest[0],
                                       decoder_ratio=widest[1]))
-        self.inference_memory_format = torch.contiguous_format  # slices of NCHW weights, in either mode
         self._templates: dict[Pair, FADNet] = {}
         self._plans: dict[Pair, dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]] = {}
         self._scales: dict[Pair, dict[str, Tensor]] = {}
@@ -158,7 +157,6 @@ class Supernet(FADNet):
             sub = self.subnet_spec(*pair)
             with torch.device("meta"):
                 template = build_model(sub)
-            template.inference_memory_format = torch.contiguous_format
             for module in template.modules():
                 if isinstance(module, StrideOneTransposedConv):
                     module.cache_weights = False  # its weight is a fresh slice every call
@@ -218,6 +216,9 @@ class Supernet(FADNet):
             return super().forward(left, right, return_initial, return_correlation)
         state = self.sliced_state(*ratios)
         template = self._templates[tuple(ratios)]
+        # the subnet runs in the supernet's layout (its weights are slices of the supernet's): channels_last
+        # where the trainer chooses it, as for any network (oneDNN's NHWC convolutions; 1.14-1.22x a sandwich step)
+        template.inference_memory_format = template.training_memory_format = self.memory_format
         template.train(self.training)
         return functional_call(template, state, (left, right),
                                {"return_initial": return_initial, "return_correlation": return_correlation}, strict=True)

@@ -59,8 +59,8 @@ TRAIN_BACKENDS = ("eager", "compiled")
 
 def training_layout(model: torch.nn.Module, device: torch.device, channels_last: bool | None = None) -> torch.memory_format:
     """The layout a run trains ``model`` in: with ``channels_last`` None, channels_last on the CPU, where
-    oneDNN's NHWC convolutions (forward and backward) are the faster ones, and NCHW elsewhere; a model
-    that keeps NCHW in both modes (a supernet: its weight slices are NCHW) always trains NCHW."""
+    oneDNN's NHWC convolutions (forward and backward) are the faster ones, and NCHW elsewhere (a supernet
+    too: its subnets run in its layout); a model that keeps NCHW in both modes always trains NCHW."""
     if getattr(model, "inference_memory_format", None) == torch.contiguous_format:
         return torch.contiguous_format
     if channels_last is None:

@@ -71,9 +71,39 @@ def test_an_extracted_subnet_reproduces_the_active_path_in_train_and_eval_mode(s
     extracted = supernet.extract(*pair).eval()
     with torch.no_grad():
         a, b = supernet(left, right, ratios=pair), extracted(left, right)
-    # eval mode runs the extracted model channels-last: another convolution algorithm, same numbers
+    # eval mode runs both channels-last, the supernet's convolutions on views of wider weights: same numbers to fp32
     assert (a - b).abs().max() <= 1e-4 * b.abs().max()
     supernet.train()
+
+
+def test_a_subnet_runs_in_the_supernets_layout_and_channels_last_computes_the_nchw_gradients():
+    from fadnet_nas.training import fadnet_loss
+
+    left, right = _views()
+    gt, valid = torch.rand(2, 1, 64, 128) * 30, torch.ones(2, 1, 64, 128, dtype=torch.bool)
+    results = []
+    for layout in (torch.contiguous_format, torch.channels_last):
+        torch.manual_seed(0)
+        net = Supernet(BASE, PAIRS)
+        net.training_memory_format = net.inference_memory_format = layout  # as the trainer sets it (CPU: channels_last)
+        net.train()
+        with torch.no_grad():
+            net(left, right, ratios=(2, 1))  # builds the subnet's template
+        seen: list[bool] = []
+        for module in net._templates[(2, 1)].modules():
+            if isinstance(module, torch.nn.Conv2d):
+                module.register_forward_pre_hook(
+                    lambda m, args, seen=seen, layout=layout: seen.append(args[0].is_contiguous(memory_format=layout)))
+        initial, final = net(left, right, ratios=(2, 1))
+        assert len(seen) > 50 and all(seen)  # every convolution of the subnet reads the supernet's layout
+        loss = fadnet_loss(initial, final, gt, valid, (1.0,) * 7, 192)
+        loss.backward()
+        results.append((loss.item(), {n: p.grad for n, p in net.named_parameters() if p.grad is not None}))
+    (nchw_loss, nchw), (cl_loss, cl) = results
+    assert set(nchw) == set(cl) and nchw
+    assert cl_loss == pytest.approx(nchw_loss, rel=1e-5)
+    scale = max(g.abs().max().item() for g in nchw.values())
+    assert all(torch.allclose(nchw[n], cl[n], rtol=1e-3, atol=1e-4 * scale) for n in nchw)  # fp32 sums in another order
 
 
 def test_slices_follow_the_documented_offsets_of_concatenated_inputs():
