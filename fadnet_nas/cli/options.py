@@ -30,7 +30,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 from ..errors import EXIT_BAD_INPUT, UsageError
-from .numbers import Number, finite_positive_float, fraction, nonneg_float, nonneg_int, pixels, positive_int
+from .numbers import Number, finite_positive_float, fraction, nonneg_float, nonneg_int, pixels, positive_int, seed
 
 
 class Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -202,7 +202,8 @@ def add_runtime_arguments(p: argparse.ArgumentParser, what: str = "the network r
 
 
 #: the supernet's settings, as ``supernet`` spells them; ``search`` spells each ``--supernet-<name>``
-SUPERNET_SETTINGS = ("steps", "random-subnets", "distill", "warmup", "upper", "input-scaling", "amp", "grad-clip",
+SUPERNET_SETTINGS = ("schedule", "steps", "seed", "random-subnets", "distill", "warmup", "upper", "input-scaling", "amp",
+                     "grad-clip",
                      "score-samples", "max-ratios", "device", "root")
 #: earlier spellings of ``search``'s supernet options, still accepted with a warning: old -> setting
 SUPERNET_OLD_SPELLINGS = {"--supernet-random": "random-subnets", "--supernet-val-samples": "score-samples",
@@ -229,8 +230,16 @@ def add_supernet_arguments(p: argparse.ArgumentParser, prefix: str = "", *,
         old = [o for o, setting in SUPERNET_OLD_SPELLINGS.items() if setting == name and o.startswith(f"--{prefix}")]
         return f"; deprecated spelling: {', '.join(old)}" if prefix and old else ""
 
+    from ..training.schedule import SUPERNET_LR
+
+    p.add_argument(flag("schedule"), default=SupernetSettings.schedule,
+                   help=f"schedule YAML file or built-in of a new supernet (default {SupernetSettings.schedule}: the "
+                        f"synthetic one at a supernet's rate, {SUPERNET_LR:g})")
     p.add_argument(flag("steps"), type=positive_int, default=SupernetSettings.steps,
                    help="optimizer steps of a new supernet in all, its schedule scaled to them")
+    p.add_argument(flag("seed"), type=seed, default=SupernetSettings.seed,
+                   help="seed of a new supernet's data, data order, subnet draws and initial weights (another seed: "
+                        "another draw of the same training)")
     p.add_argument(flag("random-subnets"), type=nonneg_int, default=Sandwich.random_subnets,
                    help="random subnets per step besides the largest and smallest" + formerly("random-subnets"))
     p.add_argument(flag("distill"), type=nonneg_float, default=Sandwich.distill,

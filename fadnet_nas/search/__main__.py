@@ -222,7 +222,8 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
     sandwich = Sandwich(args.supernet_random_subnets, args.supernet_distill, args.supernet_warmup, args.supernet_upper)
     settings = supernet_settings(base, pairs, args.proxy_data, args.supernet_steps, sandwich, args.supernet_input_scaling,
-                                 AMP_CHOICES[args.supernet_amp], args.supernet_grad_clip, args.quick)
+                                 AMP_CHOICES[args.supernet_amp], args.supernet_grad_clip, args.quick,
+                                 args.supernet_schedule, args.supernet_seed)
     device = str(resolve_device(args.supernet_device, profiles=False, what="supernet device").torch_device)
     root = args.supernet_root or Path(args.out) / "supernets"
     accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log,

@@ -63,11 +63,12 @@ def proxy_config(steps: int, device: str, data: str, crop: tuple[int, int], quic
 
 def supernet_settings(base: Spec, pairs: list[tuple[int, int]], data: str, steps: int, sandwich: Sandwich,
                       input_scaling: float, amp: bool | None, grad_clip: float | None,
-                      quick: bool = False) -> SupernetSettings:
+                      quick: bool = False, schedule: str = SupernetSettings.schedule,
+                      seed: int = SupernetSettings.seed) -> SupernetSettings:
     """How the search's supernet over ``pairs`` is trained (a quick one: :data:`QUICK_SUPERNET`)."""
     extra = QUICK_SUPERNET if quick else {}
-    return SupernetSettings(base, tuple(pairs), data=data, steps=extra.get("steps", steps), sandwich=sandwich,
-                            input_scaling=input_scaling, amp=amp, grad_clip=grad_clip,
+    return SupernetSettings(base, tuple(pairs), data=data, schedule=schedule, steps=extra.get("steps", steps),
+                            seed=seed, sandwich=sandwich, input_scaling=input_scaling, amp=amp, grad_clip=grad_clip,
                             **{k: v for k, v in extra.items() if k != "steps"})
 
 

@@ -27,7 +27,6 @@ from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from ..search.accuracy import SCORE_SAMPLES, SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import DEFAULT_SPACE, resolve_space_path
-from ..training.schedule import SUPERNET_LR
 from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
 from .training import Sandwich
 
@@ -43,13 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", default="agx",
                    help="device or profile --budget-ms is priced on (as search --device; default agx)")
     p.add_argument("--data", default="synthetic", help="training data (as train --data; default: the embedded synthetic set)")
-    p.add_argument("--schedule", default=SupernetSettings.schedule,
-                   help=f"schedule YAML file or built-in (default {SupernetSettings.schedule}: the synthetic one at a "
-                        f"supernet's rate, {SUPERNET_LR:g})")
     p.add_argument("--train-height", type=cli.pixels, default=SupernetSettings.crop[0], help="training crop height")
     p.add_argument("--train-width", type=cli.pixels, default=SupernetSettings.crop[1], help="training crop width")
     p.add_argument("--batch-size", type=cli.positive_int, default=SupernetSettings.batch_size, help="samples per step per process")
-    p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, subnet draws and initial weights")
     cli.add_supernet_arguments(p, cover=cover, root_default=str(DEFAULT_ROOT))
     p.add_argument("--score", default=None, metavar="SPEC[,SPEC...]",
                    help="after training, score these specs (files or variant names) as the search would")

@@ -187,7 +187,8 @@ def test_bad_proxy_data_is_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize(("flag", "value", "message"), [("--supernet-grad-clip", "0", "--supernet-grad-clip: must be greater than 0"),
-                                                      ("--supernet-score-samples", "0", "--supernet-score-samples: must be at least 1")])
+                                                      ("--supernet-score-samples", "0", "--supernet-score-samples: must be at least 1"),
+                                                      ("--supernet-seed", "-1", "--supernet-seed: must be at least 0")])
 def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, message):
     proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", flag, value,
                            "--storage", f"sqlite:///{tmp_path / 'x.db'}"], capture_output=True, text=True, cwd=ROOT)
@@ -195,6 +196,36 @@ def test_a_bad_supernet_setting_is_one_line_exit_2(tmp_path, flag, value, messag
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
     assert not (tmp_path / "x.db").exists()
+
+
+def test_a_missing_supernet_schedule_is_one_line_exit_2_and_starts_no_study(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "fadnet_nas.search", "--budget-ms", "66", "--quick", "--supernet-schedule",
+                           str(tmp_path / "none.yaml"), "--storage", f"sqlite:///{tmp_path / 'x.db'}", "--out",
+                           str(tmp_path / "studies")], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "none.yaml" in lines[0] and "schedule" in lines[0]
+    assert not (tmp_path / "x.db").exists()
+
+
+def test_the_search_trains_its_supernet_on_the_schedule_and_seed_it_is_given(tmp_path, capsys):
+    from fadnet_nas.training import load_schedule
+
+    schedule = load_schedule("synthetic-supernet").to_dict()
+    for rnd in schedule["rounds"]:
+        rnd["lr"] = 1e-3
+    path = tmp_path / "slow.yaml"
+    path.write_text(json.dumps(schedule))  # JSON is YAML
+    args = ["--quick", "--device", "agx", "--budget-ms", str(BUDGET_MS), "--storage", f"sqlite:///{tmp_path / 'fadnet.db'}",
+            "--out", str(tmp_path / "studies"), "--no-progress", "--space", str(_space(tmp_path)),
+            "--supernet-schedule", str(path), "--supernet-seed", "3"]
+    assert fadnet_nas.cli.run(search_main, args) == 0
+    manifests = [json.loads(p.read_text()) for p in (tmp_path / "studies" / "supernets").glob("*/supernet.json")]
+    assert len(manifests) == 1
+    settings = manifests[0]["settings"]
+    assert settings["seed"] == 3
+    assert {r["lr"] for r in settings["schedule_content"]["rounds"]} == {1e-3}
+    assert "training supernet" in capsys.readouterr().out
 
 
 def test_resume_requeues_a_trial_interrupted_by_ctrl_c(tmp_path):
