@@ -55,8 +55,10 @@ class SupernetSettings:
     data: str = "synthetic"
     #: a built-in schedule or a schedule file; the default, the synthetic schedule at a sandwich's stable rate
     schedule: str = "synthetic-supernet"
-    #: steps in all, the schedule scaled to them in its own proportions (None: the schedule's own length)
-    steps: int | None = 450
+    #: steps in all, the schedule scaled to them in its own proportions (None: the schedule's own length); the
+    #: default 560: the main job's front at 0.73-0.77x the constant guess over three supernet seeds, against
+    #: 0.80-0.89x at 450, for a quarter more training (``benchmarks/bench_main_job_seeds.py``)
+    steps: int | None = 560
     crop: tuple[int, int] = (128, 256)
     batch_size: int = 4
     train_samples: int = 4096
