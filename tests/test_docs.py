@@ -149,7 +149,8 @@ def _run_help(command: Command) -> tuple[int, str, str]:
                 script = _script(argv)
                 assert script is not None and script.is_file(), f"{command}: no such script"
                 saved_argv, saved_path = sys.argv, list(sys.path)
-                sys.argv, sys.path[:0] = [str(script), *argv[2:], "--help"], [str(script.parent)]
+                own = argv[2:argv.index("--")] if "--" in argv else argv[2:]  # after --: another command's arguments
+                sys.argv, sys.path[:0] = [str(script), *own, "--help"], [str(script.parent)]
                 try:
                     runpy.run_path(str(script), run_name="__main__")
                     status = 0
@@ -161,7 +162,9 @@ def _run_help(command: Command) -> tuple[int, str, str]:
 
 
 def _options(argv: list[str]) -> list[str]:
-    return [a.split("=", 1)[0] for a in argv if re.match(r"^--?[A-Za-z]", a)]
+    """The options of ``argv`` up to a bare ``--`` (what follows it a benchmark passes on to the command it runs)."""
+    own = argv[:argv.index("--")] if "--" in argv else argv
+    return [a.split("=", 1)[0] for a in own if re.match(r"^--?[A-Za-z]", a)]
 
 
 def _fadnet_or_script(command: Command) -> bool:
