@@ -95,6 +95,44 @@ def slice_tensor(full: Tensor, shape: Sequence[int], parts: dict[int, list[tuple
     return out
 
 
+def _blocks(shape: Sequence[int], parts: dict[int, list[tuple[int, int]]] | None) -> list[tuple[tuple[slice, ...], tuple[slice, ...]]]:
+    """(index into the full tensor, index into the slice) of every block :func:`slice_tensor` copies."""
+    blocks: list[tuple[tuple[slice, ...], tuple[slice, ...]]] = [((), ())]
+    for dim, size in enumerate(shape):
+        pairs, offset = [], 0
+        for start, length in (parts or {}).get(dim, [(0, size)]):
+            pairs.append((slice(start, start + length), slice(offset, offset + length)))
+            offset += length
+        blocks = [(f + (fs,), o + (os,)) for f, o in blocks for fs, os in pairs]
+    return blocks
+
+
+class _SliceIntoGrad(torch.autograd.Function):
+    """:func:`slice_tensor` of a parameter whose backward adds into the parameter's ``.grad`` in place.
+
+    Autograd's own slice backward makes a full-shape gradient of zeros, copies the slice's gradient into it,
+    and ``AccumulateGrad`` then adds that whole tensor to ``.grad``: for every slice of every subnet of a
+    sandwich step, three passes over the full supernet's weights where one pass over the slice is needed.
+    Here the full-shape ``.grad`` is made (zeros) once per step, by the first subnet that reaches it, and each
+    slice adds only its own block. The gradients are the same, summed in the same order; what bypasses
+    ``AccumulateGrad`` also bypasses its hooks, so DDP (whose all-reduce is hooked there) must not use it.
+    """
+
+    @staticmethod
+    def forward(ctx, full: Tensor, shape: tuple[int, ...], parts: dict | None) -> Tensor:  # noqa: ANN001
+        ctx.full, ctx.blocks = full, _blocks(shape, parts)
+        return slice_tensor(full, shape, parts)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):  # noqa: ANN001, ANN205 - signature fixed by torch
+        full = ctx.full
+        if full.grad is None:
+            full.grad = torch.zeros_like(full)
+        for into, out in ctx.blocks:
+            full.grad[into] += grad[out]
+        return None, None, None
+
+
 class Supernet(FADNet):
     """FADNet++ at the widest (E, D) of ``pairs``; ``forward(..., ratios=(E, D))`` runs a subnet.
 
@@ -121,6 +159,10 @@ class Supernet(FADNet):
         self._templates: dict[Pair, FADNet] = {}
         self._plans: dict[Pair, dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]] = {}
         self._scales: dict[Pair, dict[str, Tensor]] = {}
+        #: a subnet's weight slices add their gradients into the supernet's ``.grad`` directly (see
+        #: :class:`_SliceIntoGrad`; the same gradients, a tenth of a sandwich step sooner); off where something
+        #: hooks the parameters' gradient accumulation, as DDP does (the trainer turns it on without DDP)
+        self.direct_slice_gradients = False
 
     @property
     def largest(self) -> Pair:
@@ -202,7 +244,9 @@ class Supernet(FADNet):
         """Subnet (E, D)'s parameters and buffers as slices of this supernet's (autograd-connected)."""
         plan = self._plan((encoder_ratio, decoder_ratio))
         scales = self._scales[(encoder_ratio, decoder_ratio)]
-        state = {name: slice_tensor(p, *plan[name]) for name, p in self.named_parameters()}
+        direct = self.direct_slice_gradients and torch.is_grad_enabled()
+        state = {name: _SliceIntoGrad.apply(p, *plan[name]) if direct and p.requires_grad else slice_tensor(p, *plan[name])
+                 for name, p in self.named_parameters()}
         for name, scale in scales.items():
             state[name] = state[name] * scale.to(state[name].device, state[name].dtype)
         # buffers are copies: a subnet's train-mode forward must not move the BN statistics of the

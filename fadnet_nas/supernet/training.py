@@ -85,6 +85,8 @@ class SupernetTrainer(Trainer):
         if self.network.spec.content_hash != config.spec.content_hash:
             raise TrainingError(f"the supernet of {len(self.pairs)} pairs is {self.network.spec.name}, not the "
                                 f"configured spec {config.spec.name}")
+        # slices add into .grad themselves, past AccumulateGrad's hooks: not under DDP, which all-reduces there
+        self.network.direct_slice_gradients = config.world_size == 1
 
     def _build_network(self) -> Supernet:
         return Supernet(self.base, self.pairs, self.input_scaling)

@@ -106,6 +106,44 @@ def test_a_subnet_runs_in_the_supernets_layout_and_channels_last_computes_the_nc
     assert all(torch.allclose(nchw[n], cl[n], rtol=1e-3, atol=1e-4 * scale) for n in nchw)  # fp32 sums in another order
 
 
+def _graph_nodes(tensor: torch.Tensor) -> set[str]:
+    """The names of the autograd nodes ``tensor`` was computed through."""
+    seen, todo, names = set(), [tensor.grad_fn], set()
+    while todo:
+        node = todo.pop()
+        if node is None or node in seen:
+            continue
+        seen.add(node)
+        names.add(type(node).__name__)
+        todo.extend(n for n, _ in node.next_functions)
+    return names
+
+
+def test_direct_slice_gradients_equal_autograds_over_a_sandwich_of_subnets():
+    """Three subnets' backward passes in a row (a sandwich step), the slices' gradients added into the supernet's
+    .grad directly or through autograd's slice backward: the same gradients, to the bit, and on the same parameters."""
+    from fadnet_nas.training import fadnet_loss
+
+    left, right = _views()
+    gt, valid = torch.rand(2, 1, 64, 128) * 30, torch.ones(2, 1, 64, 128, dtype=torch.bool)
+    grads = []
+    for direct in (False, True):
+        torch.manual_seed(0)
+        net = Supernet(BASE, PAIRS).train()
+        net.training_memory_format = net.inference_memory_format = torch.channels_last
+        net.set_memory_format(torch.channels_last)
+        net.direct_slice_gradients = direct
+        for pair in ((3, 2), (1, 1), (2, 1)):  # slices only, of one and of several segments (concatenated inputs)
+            initial, final = net(left, right, ratios=pair)
+            loss = fadnet_loss(initial, final, gt, valid, (1.0,) * 7, 192)
+            assert ("_SliceIntoGradBackward" in _graph_nodes(loss)) == direct
+            loss.backward()
+        grads.append({n: p.grad for n, p in net.named_parameters() if p.grad is not None})
+    autograd, direct = grads
+    assert set(autograd) == set(direct) and autograd
+    assert all(torch.equal(autograd[n], direct[n]) for n in autograd)
+
+
 def test_slices_follow_the_documented_offsets_of_concatenated_inputs():
     """Embed a standalone subnet into a NaN supernet at the design note's offsets: the active path must
     reproduce it, so it reads no weight outside those offsets and every part from its own place."""
