@@ -251,8 +251,8 @@ def add_supernet_arguments(p: argparse.ArgumentParser, prefix: str = "", *,
     p.add_argument(flag("input-scaling"), type=nonneg_float, default=SupernetSettings.input_scaling, metavar="P",
                    help="scale each narrower input slice by (widest width / active width) ** P (0: plain slices)")
     p.add_argument(flag("amp"), choices=tuple(AMP_CHOICES), default="auto",
-                   help="mixed precision of the supernet's training: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 "
-                        "on the CPU), off")
+                   help="mixed precision of the supernet's training: auto (fp16 on CUDA; bf16 on a CPU with bf16 "
+                        "arithmetic of its own, AVX-512 BF16 or AMX; else fp32), on (also bf16 on any CPU), off")
     p.add_argument(flag("grad-clip"), type=finite_positive_float, default=SupernetSettings.grad_clip, metavar="NORM",
                    help="clip each sandwich step's summed gradients to this total norm (default: none)")
     p.add_argument(flag("score-samples"), type=positive_int, default=None, metavar="N",

@@ -24,7 +24,7 @@ from ..errors import EXIT_OK, DataError, UsageError
 from ..files.names import output_folder, safe_name
 from ..spec import SearchSpace, Spec, check_size, load_space, load_spec
 from ..spec.space import DEFAULT_SPACE, resolve_space_path
-from ..supernet.store import AMP_CHOICES
+from ..supernet.store import supernet_amp
 from ..supernet.training import Sandwich
 from .accuracy import (
     RATIO_KEYS,
@@ -221,10 +221,10 @@ def _supernet(args: argparse.Namespace, space: SearchSpace, base: Spec, target: 
     if not pairs:
         pairs = [min(ratio_pairs(space, base), key=lambda p: (p[0] * p[1], p))]  # nothing can meet it: the export says so
     sandwich = Sandwich(args.supernet_random_subnets, args.supernet_distill, args.supernet_warmup, args.supernet_upper)
-    settings = supernet_settings(base, pairs, args.proxy_data, args.supernet_steps, sandwich, args.supernet_input_scaling,
-                                 AMP_CHOICES[args.supernet_amp], args.supernet_grad_clip, args.quick,
-                                 args.supernet_schedule, args.supernet_seed)
     device = str(resolve_device(args.supernet_device, profiles=False, what="supernet device").torch_device)
+    settings = supernet_settings(base, pairs, args.proxy_data, args.supernet_steps, sandwich, args.supernet_input_scaling,
+                                 supernet_amp(args.supernet_amp, device), args.supernet_grad_clip, args.quick,
+                                 args.supernet_schedule, args.supernet_seed)
     root = args.supernet_root or Path(args.out) / "supernets"
     accuracy = supernet_accuracy(settings, args.accuracy.partition(":")[2] or None, root, device, not args.no_progress, log,
                                  score_samples(args.supernet_score_samples, args.quick))

@@ -27,7 +27,7 @@ from ..errors import EXIT_INTERRUPTED, EXIT_OK, UsageError
 from ..search.accuracy import SCORE_SAMPLES, SupernetAccuracy, pairs_up_to, supernet_pairs
 from ..spec import check_size, load_space, load_spec, resolve_spec
 from ..spec.space import DEFAULT_SPACE, resolve_space_path
-from .store import AMP_CHOICES, DEFAULT_ROOT, SupernetSettings, train_supernet
+from .store import DEFAULT_ROOT, SupernetSettings, supernet_amp, train_supernet
 from .training import Sandwich
 
 
@@ -70,13 +70,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     crop = check_size(args.train_height, args.train_width, "training crop", exact=True)
     specs = [resolve_spec(name) for name in args.score.split(",")] if args.score else []
     pairs, base = _pairs(args)
+    device = str(resolve_device(args.device, profiles=False).torch_device)
     settings = SupernetSettings(base, tuple(pairs), data=args.data, schedule=args.schedule, steps=args.steps, crop=crop,
                                 batch_size=args.batch_size, seed=args.seed,
                                 sandwich=Sandwich(args.random_subnets, args.distill, args.warmup, args.upper),
-                                input_scaling=args.input_scaling, amp=AMP_CHOICES[args.amp],
+                                input_scaling=args.input_scaling, amp=supernet_amp(args.amp, device),
                                 grad_clip=args.grad_clip)
     world_size, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
-    device = str(resolve_device(args.device, profiles=False).torch_device)
     if world_size > 1:
         if device.startswith("cuda"):
             device = f"cuda:{os.environ.get('LOCAL_RANK', '0')}"

@@ -42,8 +42,31 @@ MANIFEST = "supernet.json"
 #: learning-curve points of a supernet's training: each scores the widest subnet on the validation pairs,
 #: 2.2 s on an E6/D6 supernet at 128x256 on a 2-core VM, so the trainer's 40 took about 8 % of the training
 CURVE_POINTS = 12
-#: ``--amp`` of the supernet and search commands -> :attr:`SupernetSettings.amp`
+#: ``--amp`` of the supernet and search commands -> :attr:`SupernetSettings.amp` (``auto``: see :func:`supernet_amp`)
 AMP_CHOICES = {"auto": None, "on": True, "off": False}
+
+
+def native_bf16_cpu() -> bool:
+    """Whether this CPU has bf16 arithmetic of its own (AVX-512 BF16 or AMX) rather than oneDNN's emulation."""
+    try:
+        return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    except AttributeError:  # a torch without the probes: take the safe side
+        return False
+
+
+def supernet_amp(choice: str, device: str) -> bool | None:
+    """:attr:`SupernetSettings.amp` of ``--amp choice`` for a supernet trained on ``device``.
+
+    ``auto`` is fp16 autocast on CUDA (None), **bf16 autocast on a CPU with bf16 arithmetic of its own** (True)
+    and fp32 on any other CPU (None): on an AVX-512 BF16 CPU the main job's supernet trained 1.12x faster a step
+    and its front ended at least as accurate over three seeds (``benchmarks/README.md``, "The default run"),
+    while emulated bf16 (AVX2) is several times slower than fp32. The choice is resolved here, so a supernet's
+    settings (and its hash) say which precision trained it.
+    """
+    value = AMP_CHOICES[choice]
+    if value is None and not str(device).startswith("cuda") and native_bf16_cpu():
+        return True
+    return value
 
 
 @dataclass(frozen=True)
@@ -71,8 +94,8 @@ class SupernetSettings:
     #: the training code's revision (:data:`~fadnet_nas.training.TRAINING_REVISION`); a manifest without one is 1
     training_revision: int = TRAINING_REVISION
     #: mixed precision of the training (``TrainConfig.amp``): None, fp16 autocast with loss scaling on CUDA and
-    #: fp32 on the CPU; True, also bf16 autocast on the CPU (fast where it has AMX); False, fp32 everywhere.
-    #: Scoring is fp32 whatever this is.
+    #: fp32 on the CPU; True, also bf16 autocast on the CPU; False, fp32 everywhere (the commands' ``--amp auto``
+    #: is True on a CPU with bf16 arithmetic of its own: :func:`supernet_amp`). Scoring is fp32 whatever this is.
     amp: bool | None = None
     #: clip the summed gradients of a step to this total norm (``TrainConfig.grad_clip``; None: no clipping)
     grad_clip: float | None = None

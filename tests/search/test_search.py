@@ -224,6 +224,9 @@ def test_the_search_trains_its_supernet_on_the_schedule_and_seed_it_is_given(tmp
     assert len(manifests) == 1
     settings = manifests[0]["settings"]
     assert settings["seed"] == 3
+    from fadnet_nas.supernet.store import native_bf16_cpu
+
+    assert settings.get("amp") == (True if native_bf16_cpu() else None)  # --supernet-amp auto, resolved for this CPU
     assert {r["lr"] for r in settings["schedule_content"]["rounds"]} == {1e-3}
     assert "training supernet" in capsys.readouterr().out
 

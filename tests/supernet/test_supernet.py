@@ -119,6 +119,16 @@ def _graph_nodes(tensor: torch.Tensor) -> set[str]:
     return names
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_amp_auto_is_bf16_only_on_a_cpu_with_bf16_arithmetic(monkeypatch, native):
+    from fadnet_nas.supernet import store
+
+    monkeypatch.setattr(store, "native_bf16_cpu", lambda: native)
+    assert store.supernet_amp("auto", "cpu") is (True if native else None)
+    assert store.supernet_amp("auto", "cuda:0") is None  # CUDA: fp16 autocast, the trainer's own default
+    assert store.supernet_amp("off", "cpu") is False and store.supernet_amp("on", "cpu") is True
+
+
 def test_direct_slice_gradients_equal_autograds_over_a_sandwich_of_subnets():
     """Three subnets' backward passes in a row (a sandwich step), the slices' gradients added into the supernet's
     .grad directly or through autograd's slice backward: the same gradients, to the bit, and on the same parameters."""
