@@ -23,7 +23,7 @@ import logging
 import random
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -355,9 +355,27 @@ def run_search(study: optuna.Study, objective: SearchObjective, n_trials: int, t
         raise failures.error()
 
 
+def _unless_surplus(study: optuna.Study, objective: SearchObjective, n_trials: int) -> Callable[[optuna.Trial], Any]:
+    """``objective``, except for a trial the study no longer wants: one Optuna sampled (it took no queued pair)
+    while the other trials already fill the study's ``n_trials``. That happens when another worker took the
+    last queued trial between this worker's count and its ``ask``; such a trial is pruned unscored, with
+    ``status: surplus``, so no candidate is scored twice and no score is copied into a second trial."""
+
+    def bounded(trial: optuna.Trial) -> Any:
+        queued = "fixed_params" in study._storage.get_trial_system_attrs(trial._trial_id)
+        if not queued and _count(study, TAKEN) - 1 >= n_trials:  # (TAKEN counts this RUNNING trial)
+            trial.set_user_attr("status", "surplus")
+            raise optuna.TrialPruned("surplus: the study already holds its trials (another worker took the last "
+                                     "queued one)")
+        return objective(trial)
+
+    return bounded
+
+
 def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeout_s: float | None, progress: bool,
           failures: _ConsecutiveFailures) -> None:
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    wanted = _unless_surplus(study, objective, n_trials)
 
     def remaining() -> float | None:
         return None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -371,7 +389,7 @@ def _fill(study: optuna.Study, objective: SearchObjective, n_trials: int, timeou
         if left > 0 or waiting:
             if remaining() == 0.0:
                 return
-            study.optimize(objective, n_trials=max(left, waiting), timeout=remaining(),
+            study.optimize(wanted, n_trials=max(left, waiting), timeout=remaining(),
                            callbacks=[stop_at, failures] if left > 0 else [failures], catch=(CandidateFailed,),
                            show_progress_bar=progress and first, gc_after_trial=True)
             first = False

@@ -93,11 +93,17 @@ def test_two_searches_started_together_on_a_fresh_sqlite_file_both_finish_and_sc
                 worker.kill()
     assert [w.returncode for w in workers] == [0, 0], "\n----\n".join(log.read_text()[-3000:] for log in logs)
     trials = optuna.load_study(study_name="together", storage=storage).get_trials(deepcopy=False)
-    pairs = [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in trials]
+    scored = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
+    pairs = [(t.params["encoder_ratio"], t.params["decoder_ratio"]) for t in scored]
     # the three pairs that can meet the budget, each once, all scored ((2, 2) at 47.7 ms cannot)
     assert sorted(pairs) == [(1, 1), (1, 2), (2, 1)], pairs
-    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
-    assert len({t.user_attrs["content_hash"] for t in trials}) == 3
+    assert len({t.user_attrs["content_hash"] for t in scored}) == 3
+    # a worker that asked for a trial just after the other took the last queued one got a sampled trial the study
+    # no longer wanted: pruned before it chose a pair, never scored (once, on a loaded CI machine, it reused
+    # (1, 1)'s score as a fourth COMPLETE trial)
+    others = [t for t in trials if t.state != optuna.trial.TrialState.COMPLETE]
+    assert all(t.state == optuna.trial.TrialState.PRUNED and t.user_attrs.get("status") == "surplus" and not t.params
+               for t in others), [(t.state, t.user_attrs.get("status"), t.params) for t in others]
     # both exported into the study's folder; the copies beside it are one whole export
     folder = tmp_path / "studies" / "together"
     assert (folder / "best.yaml").read_bytes() == (tmp_path / "studies" / "best.yaml").read_bytes()
@@ -120,3 +126,28 @@ def test_the_grid_is_visited_in_one_order_whatever_each_workers_seed(tmp_path, s
         study.sampler = make_sampler("grid", seeds[number % 2], space)
         study.optimize(objective, n_trials=1)
     assert len(set(drawn)) == 9, drawn
+
+
+def test_a_sampled_trial_the_study_no_longer_wants_is_pruned_unscored():
+    """The race of two workers on the last queued trial, played out in one process: the loser's ask() gets a
+    sampled trial while the study's trials are all taken; it is pruned before any pair is chosen or scored."""
+    from fadnet_nas.search.study import _unless_surplus
+
+    study = optuna.create_study(directions=["minimize", "minimize"])
+    study.enqueue_trial({"x": 1})
+    calls = []
+
+    def objective(trial):
+        calls.append(trial.number)
+        return trial.suggest_int("x", 0, 3), 1.0
+
+    wanted = _unless_surplus(study, objective, n_trials=1)
+    queued = study.ask()  # the other worker's: the last queued trial, now RUNNING
+    late = study.ask()  # this worker's: no queued trial left, so Optuna samples one
+    with pytest.raises(optuna.TrialPruned):
+        wanted(late)
+    assert calls == [] and study._storage.get_trial_user_attrs(late._trial_id)["status"] == "surplus"
+    assert not study._storage.get_trial(late._trial_id).params
+    assert wanted(queued) == (1, 1.0) and calls == [queued.number]  # a queued trial is always scored
+    fresh = optuna.create_study(directions=["minimize", "minimize"])
+    assert _unless_surplus(fresh, objective, n_trials=2)(fresh.ask()) is not None  # a wanted sampled trial is too
