@@ -203,8 +203,7 @@ def add_runtime_arguments(p: argparse.ArgumentParser, what: str = "the network r
 
 #: the supernet's settings, as ``supernet`` spells them; ``search`` spells each ``--supernet-<name>``
 SUPERNET_SETTINGS = ("schedule", "steps", "seed", "random-subnets", "distill", "warmup", "upper", "input-scaling", "amp",
-                     "grad-clip",
-                     "score-samples", "max-ratios", "device", "root")
+                     "grad-clip", "score-samples", "max-ratios", "device", "root")
 #: earlier spellings of ``search``'s supernet options, still accepted with a warning: old -> setting
 SUPERNET_OLD_SPELLINGS = {"--supernet-random": "random-subnets", "--supernet-val-samples": "score-samples",
                           "--supernet-max": "max-ratios"}

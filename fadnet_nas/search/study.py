@@ -362,8 +362,10 @@ def _unless_surplus(study: optuna.Study, objective: SearchObjective, n_trials: i
     ``status: surplus``, so no candidate is scored twice and no score is copied into a second trial."""
 
     def bounded(trial: optuna.Trial) -> Any:
-        queued = "fixed_params" in study._storage.get_trial_system_attrs(trial._trial_id)
-        if not queued and _count(study, TAKEN) - 1 >= n_trials:  # (TAKEN counts this RUNNING trial)
+        trials = study.get_trials(deepcopy=False)
+        queued = any("fixed_params" in t.system_attrs for t in trials if t.number == trial.number)
+        taken = sum(t.state in TAKEN for t in trials) - 1  # (TAKEN counts this RUNNING trial)
+        if not queued and taken >= n_trials:
             trial.set_user_attr("status", "surplus")
             raise optuna.TrialPruned("surplus: the study already holds its trials (another worker took the last "
                                      "queued one)")

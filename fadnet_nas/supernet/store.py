@@ -80,7 +80,7 @@ class SupernetSettings:
     schedule: str = "synthetic-supernet"
     #: steps in all, the schedule scaled to them in its own proportions (None: the schedule's own length); the
     #: default 560: the main job's front at 0.73-0.77x the constant guess over three supernet seeds, against
-    #: 0.80-0.89x at 450, for a quarter more training (``benchmarks/bench_main_job_seeds.py``)
+    #: 0.80-0.89x at 450, for about a third more training time (``benchmarks/bench_main_job_seeds.py``)
     steps: int | None = 560
     crop: tuple[int, int] = (128, 256)
     batch_size: int = 4

@@ -146,8 +146,9 @@ def test_a_sampled_trial_the_study_no_longer_wants_is_pruned_unscored():
     late = study.ask()  # this worker's: no queued trial left, so Optuna samples one
     with pytest.raises(optuna.TrialPruned):
         wanted(late)
-    assert calls == [] and study._storage.get_trial_user_attrs(late._trial_id)["status"] == "surplus"
-    assert not study._storage.get_trial(late._trial_id).params
+    recorded = study.get_trials(deepcopy=False)[late.number]
+    assert calls == [] and recorded.user_attrs["status"] == "surplus"
+    assert not recorded.params
     assert wanted(queued) == (1, 1.0) and calls == [queued.number]  # a queued trial is always scored
     fresh = optuna.create_study(directions=["minimize", "minimize"])
     assert _unless_surplus(fresh, objective, n_trials=2)(fresh.ask()) is not None  # a wanted sampled trial is too
