@@ -5,8 +5,9 @@ the fly), forward, loss, backward, the optimizer, the weights' moving average. E
 in a fresh process per source tree (``--tree``, default this checkout), the trees alternating in
 rotating order for ``--rounds`` rounds, so that the machine's drift falls on all alike; each
 process times ``--steps`` steps after ``--warmup`` untimed ones, of the synthetic schedule's first
-round, on the same data and seed. Reports the median per tree, its ratio to the first tree, and
-the share of the CPU's fp32 peak that the step's FLOPs (fvcore, forward x 3) reach.
+round, on the same data and seed, with the process settings the tree's commands start with
+(``fadnet_nas.cli.runner.prepare_process``, where it has it). Reports the median per tree, its ratio
+to the first tree, and the share of the CPU's fp32 peak that the step's FLOPs (fvcore, forward x 3) reach.
 
     git worktree add /tmp/before 2b27034
     python benchmarks/bench_train_step.py --tree /tmp/before --tree . [--workloads train,sandwich]
@@ -39,6 +40,12 @@ def _child(workload: str, steps: int, warmup: int, threads: int, options: str) -
 
     torch.set_num_threads(threads)
     import fadnet_nas
+    try:  # the process settings every command starts with (oneDNN's primitive cache), where the tree has them
+        from fadnet_nas.cli.runner import prepare_process
+    except ImportError:
+        pass
+    else:
+        prepare_process()
     from fadnet_nas.data import SyntheticStereo
     from fadnet_nas.data.synthetic import synthetic_stages
     from fadnet_nas.training import TrainConfig, Trainer, load_schedule

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -25,11 +26,28 @@ VERBS: dict[str, tuple[str, str]] = {
 
 Main = Callable[[Sequence[str] | None], int]
 
+#: oneDNN's primitive cache capacity every command runs with (oneDNN's default is 1024). A supernet's sandwich step
+#: runs three of its subnets' convolutions, each shape a forward, a backward-data and a backward-weights primitive: the
+#: main job's 20 pairs need a few thousand, and at 1024 oneDNN compiled about 140 of them again every step (6,810
+#: primitives made in 35 steps against 1,848 with this capacity; the step 1.10x faster on the AVX2 VM, the same losses
+#: to the bit). Memory stays as it was (about 1.1 GB at its peak either way).
+ONEDNN_PRIMITIVE_CACHE = 16384
+
+
+def prepare_process() -> None:
+    """What every command sets before its first convolution: oneDNN's primitive cache at :data:`ONEDNN_PRIMITIVE_CACHE`
+    entries, unless ``ONEDNN_PRIMITIVE_CACHE_CAPACITY`` (or oneDNN's older ``DNNL_`` name) is set already, which
+    wins. oneDNN reads it when it makes its first primitive, so a process that ran a convolution before keeps its
+    capacity."""
+    if "ONEDNN_PRIMITIVE_CACHE_CAPACITY" not in os.environ and "DNNL_PRIMITIVE_CACHE_CAPACITY" not in os.environ:
+        os.environ["ONEDNN_PRIMITIVE_CACHE_CAPACITY"] = str(ONEDNN_PRIMITIVE_CACHE)
+
 
 def run(main: Main, argv: Sequence[str] | None = None) -> int:
     """Run a command's ``main``; user errors print one line on stderr (naming the option where the library named
     a field: :mod:`.flags`) and return their exit status, and so do usage errors (argparse's exit, status 2;
-    ``--help`` returns 0)."""
+    ``--help`` returns 0). The process is prepared first (:func:`prepare_process`)."""
+    prepare_process()
     try:
         return main(argv)
     except SystemExit as exc:  # argparse has printed its line (or the help) already

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -65,3 +66,51 @@ def test_a_usage_error_is_one_line_and_its_status_is_returned(capsys):
     assert capsys.readouterr().err == "error: the following arguments are required: --spec\n"
     assert run(info.main, ["--help"]) == 0
     assert "usage: python -m fadnet_nas.info" in capsys.readouterr().out
+
+
+_MANY_CONVOLUTIONS = """
+import sys, torch
+from fadnet_nas.cli import run
+
+def main(argv):
+    x = torch.randn(2, 4, 8, 8)
+    convs = [torch.nn.Conv2d(4, c, 3) for c in range(1, 1101)]  # 1,100 shapes: more than oneDNN's default 1,024
+    with torch.no_grad():
+        for _ in range(2):
+            for conv in convs:
+                conv(x)
+    return 0
+
+sys.exit(run(main) if sys.argv[1] == "command" else main(None))
+"""
+
+
+@pytest.mark.parametrize("how", ["command", "library"])
+def test_a_command_keeps_every_onednn_primitive_of_a_run_that_makes_more_than_the_default_1024(how, tmp_path):
+    """A supernet's subnets make a few thousand convolution primitives: at oneDNN's default capacity they are made
+    again step after step; a command keeps them all, and its second pass over the same shapes makes none (a
+    library caller keeps oneDNN's default, and makes every one again)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "many.py"
+    script.write_text(_MANY_CONVOLUTIONS)
+    env = {k: v for k, v in os.environ.items() if not k.endswith("PRIMITIVE_CACHE_CAPACITY")}
+    env.update(ONEDNN_VERBOSE="2", OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(script), how], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    made, found = out.stdout.count("create:cache_miss"), out.stdout.count("create:cache_hit")
+    assert made >= 1100
+    assert found == (made if how == "command" else 0)  # the second pass: every primitive found, or none
+
+
+def test_a_primitive_cache_capacity_the_user_set_wins(monkeypatch):
+    from fadnet_nas.cli.runner import prepare_process
+
+    monkeypatch.setenv("ONEDNN_PRIMITIVE_CACHE_CAPACITY", "64")
+    prepare_process()
+    assert os.environ["ONEDNN_PRIMITIVE_CACHE_CAPACITY"] == "64"
+    monkeypatch.delenv("ONEDNN_PRIMITIVE_CACHE_CAPACITY")
+    monkeypatch.setenv("DNNL_PRIMITIVE_CACHE_CAPACITY", "64")
+    prepare_process()
+    assert "ONEDNN_PRIMITIVE_CACHE_CAPACITY" not in os.environ
