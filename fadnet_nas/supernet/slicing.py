@@ -107,6 +107,25 @@ def _blocks(shape: Sequence[int], parts: dict[int, list[tuple[int, int]]] | None
     return blocks
 
 
+class _Cut:
+    """How one tensor of a subnet is taken from the supernet's, worked out once per pair: ``shape`` and concat
+    ``parts`` as :func:`slice_tensor` takes them; ``index``, the same cut as one basic index (the leading entries of
+    every dim) where no dim has several segments, else None; ``blocks``, as :func:`_blocks` gives them."""
+
+    __slots__ = ("shape", "parts", "index", "blocks")
+
+    def __init__(self, full_shape: Sequence[int], shape: Sequence[int], parts: dict[int, list[tuple[int, int]]]) -> None:
+        self.shape, self.parts = tuple(shape), parts
+        slice_tensor(torch.empty(full_shape, device="meta"), self.shape, parts)  # refuses a cut that does not fit, now
+        simple = all(len(parts.get(dim, ())) <= 1 and parts.get(dim, [(0, 0)])[0][0] == 0 for dim in range(len(shape)))
+        self.index = tuple(slice(0, size) for size in shape) if simple else None
+        self.blocks = _blocks(self.shape, parts)
+
+    def take(self, full: Tensor) -> Tensor:
+        """``full`` cut (the same tensor :func:`slice_tensor` gives: a view, or a concatenation of segments)."""
+        return full[self.index] if self.index is not None else slice_tensor(full, self.shape, self.parts)
+
+
 class _SliceIntoGrad(torch.autograd.Function):
     """:func:`slice_tensor` of a parameter whose backward adds into the parameter's ``.grad`` in place.
 
@@ -119,18 +138,21 @@ class _SliceIntoGrad(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, full: Tensor, shape: tuple[int, ...], parts: dict | None) -> Tensor:  # noqa: ANN001
-        ctx.full, ctx.blocks = full, _blocks(shape, parts)
-        return slice_tensor(full, shape, parts)
+    def forward(ctx, full: Tensor, cut: _Cut) -> Tensor:  # noqa: ANN001
+        ctx.full, ctx.cut = full, cut
+        return cut.take(full)
 
     @staticmethod
     def backward(ctx, grad: Tensor):  # noqa: ANN001, ANN205 - signature fixed by torch
-        full = ctx.full
+        full, cut = ctx.full, ctx.cut
         if full.grad is None:
             full.grad = torch.zeros_like(full)
-        for into, out in ctx.blocks:
-            full.grad[into] += grad[out]
-        return None, None, None
+        if cut.index is not None:  # one block: the slice's whole gradient into its view of .grad
+            full.grad[cut.index].add_(grad)
+        else:
+            for into, out in cut.blocks:
+                full.grad[into].add_(grad[out])
+        return None, None
 
 
 class Supernet(FADNet):
@@ -157,7 +179,7 @@ class Supernet(FADNet):
         super().__init__(base.replace(name=f"{base.name}-supernet-e{widest[0]}d{widest[1]}", encoder_ratio=widest[0],
                                       decoder_ratio=widest[1]))
         self._templates: dict[Pair, FADNet] = {}
-        self._plans: dict[Pair, dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]] = {}
+        self._plans: dict[Pair, dict[str, _Cut]] = {}
         self._scales: dict[Pair, dict[str, Tensor]] = {}
         #: a subnet's weight slices add their gradients into the supernet's ``.grad`` directly (see
         #: :class:`_SliceIntoGrad`; the same gradients, a tenth of a sandwich step sooner); off where something
@@ -193,8 +215,8 @@ class Supernet(FADNet):
         return self.base.replace(name=name or f"{self.base.name}-e{encoder_ratio}d{decoder_ratio}",
                                  encoder_ratio=encoder_ratio, decoder_ratio=decoder_ratio)
 
-    def _plan(self, pair: Pair) -> dict[str, tuple[tuple[int, ...], dict[int, list[tuple[int, int]]]]]:
-        """Shape and concat segments of every tensor of subnet ``pair`` (computed once per pair)."""
+    def _plan(self, pair: Pair) -> dict[str, _Cut]:
+        """How every tensor of subnet ``pair`` is cut from the supernet's (worked out once per pair)."""
         if pair not in self._plans:
             sub = self.subnet_spec(*pair)
             with torch.device("meta"):
@@ -204,13 +226,14 @@ class Supernet(FADNet):
                     module.cache_weights = False  # its weight is a fresh slice every call
             wide, narrow = concatenated_inputs(self.spec), concatenated_inputs(sub)
             full = dict(self.named_parameters())
+            own = {**full, **dict(self.named_buffers())}
             plan, scales = {}, {}
             for name, tensor in (*template.named_parameters(), *template.named_buffers()):
                 parts = {}
                 if name in narrow:
                     dim, widths = narrow[name]
                     parts[dim] = _segments(wide[name][1], widths)
-                plan[name] = (tuple(tensor.shape), parts)
+                plan[name] = _Cut(own[name].shape, tensor.shape, parts)
                 scale = self._input_scale(template, name, tensor, full.get(name), narrow, wide)
                 if scale is not None:
                     scales[name] = scale
@@ -245,13 +268,13 @@ class Supernet(FADNet):
         plan = self._plan((encoder_ratio, decoder_ratio))
         scales = self._scales[(encoder_ratio, decoder_ratio)]
         direct = self.direct_slice_gradients and torch.is_grad_enabled()
-        state = {name: _SliceIntoGrad.apply(p, *plan[name]) if direct and p.requires_grad else slice_tensor(p, *plan[name])
+        state = {name: _SliceIntoGrad.apply(p, plan[name]) if direct and p.requires_grad else plan[name].take(p)
                  for name, p in self.named_parameters()}
         for name, scale in scales.items():
             state[name] = state[name] * scale.to(state[name].device, state[name].dtype)
         # buffers are copies: a subnet's train-mode forward must not move the BN statistics of the
         # largest (the supernet's own, which its validation uses); each subnet recalibrates its own
-        state.update({name: slice_tensor(b, *plan[name]).clone() for name, b in self.named_buffers()})
+        state.update({name: plan[name].take(b).clone() for name, b in self.named_buffers()})
         return state
 
     def forward(self, left: Tensor, right: Tensor, return_initial: bool = False,  # noqa: ANN201 - as FADNet
