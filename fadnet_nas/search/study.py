@@ -46,8 +46,9 @@ FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 TAKEN = (*FINISHED, TrialState.RUNNING)
 #: tries at opening a storage whose schema another process may be creating at the same moment
 SCHEMA_ATTEMPTS = 6
-#: the words of the errors such a race gives: SQLite's, PostgreSQL's (psycopg2) and SQLAlchemy's
-_SCHEMA_RACE = ("already exists", "duplicate key", "unique constraint", "database is locked")
+#: the words of the errors such a race gives: SQLite's, PostgreSQL's (psycopg2), MySQL's (PyMySQL: 1050 "Table ...
+#: already exists", 1062 "Duplicate entry 'v3.2.0.a'" for Optuna's version row) and SQLAlchemy's
+_SCHEMA_RACE = ("already exists", "duplicate key", "duplicate entry", "unique constraint", "database is locked")
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import pytest
 from fadnet_nas.search.study import make_sampler
 from fadnet_nas.spec import load_space
 
-from ..helpers import ROOT, postgres_url_or_skip
+from ..helpers import ROOT, mysql_url_or_skip, postgres_url_or_skip
 from .test_search import BUDGET_MS, _space
 
 ROUNDS, WORKERS = 4, 3
@@ -70,6 +70,43 @@ def test_processes_opening_a_new_postgresql_schema_together_all_open_it():
                 connection.execute(sqlalchemy.text(f"DROP SCHEMA {schema} CASCADE"))
     # before the retry, nearly every round gave "(psycopg2.errors.UniqueViolation) duplicate key value violates
     # unique constraint "pg_type_typname_nsp_index""
+    assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
+
+
+@pytest.mark.parametrize("words", [
+    "(pymysql.err.IntegrityError) (1062, \"Duplicate entry 'v3.2.0.a' for key 'PRIMARY'\")",  # CI's fresh MariaDB
+    "(pymysql.err.OperationalError) (1050, \"Table 'studies' already exists\")",
+    '(psycopg2.errors.UniqueViolation) duplicate key value violates unique constraint "pg_type_typname_nsp_index"',
+    "(sqlite3.OperationalError) table studies already exists",
+])
+def test_each_database_s_words_for_a_schema_another_process_is_creating_count_as_that_race(words):
+    import sqlalchemy
+
+    from fadnet_nas.search.study import _schema_race
+
+    assert _schema_race(sqlalchemy.exc.IntegrityError("INSERT INTO version_info ...", {}, Exception(words)))
+    assert not _schema_race(sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("(2003, \"Can't connect\")")))
+
+
+def test_processes_opening_a_new_mysql_database_together_all_open_it():
+    import sqlalchemy
+
+    url = mysql_url_or_skip()
+    server = url.rsplit("/", 1)[0]
+    engine = sqlalchemy.create_engine(url, isolation_level="AUTOCOMMIT")
+    databases = [f"fadnet_fresh_{uuid.uuid4().hex[:8]}" for _ in range(ROUNDS)]
+    with engine.connect() as connection:
+        for database in databases:
+            connection.execute(sqlalchemy.text(f"CREATE DATABASE {database}"))
+    try:
+        outcomes = _all_open([f"{server}/{database}" for database in databases])
+    finally:
+        with engine.connect() as connection:
+            for database in databases:
+                connection.execute(sqlalchemy.text(f"DROP DATABASE {database}"))
+    # timing-dependent (it passed here before the fix too); before "duplicate entry" counted as the race, CI's fresh
+    # MariaDB gave "(pymysql.err.IntegrityError) (1062, "Duplicate entry 'v3.2.0.a' for key 'PRIMARY'")" to one of two
+    # processes opening it together
     assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
 
 
