@@ -52,22 +52,30 @@ def test_processes_opening_a_new_sqlite_file_together_all_open_it(tmp_path):
     assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
 
 
-def test_processes_opening_a_new_postgresql_schema_together_all_open_it():
+def _open_fresh(url: str, create: str, drop: str, url_of) -> list[str]:
+    """:func:`_all_open` over ROUNDS new, empty namespaces of the server at ``url``: each made with ``create``
+    (a statement with ``{}`` for its name), opened as ``url_of(name)``, then removed with ``drop``."""
     import sqlalchemy
 
-    url = postgres_url_or_skip()
     engine = sqlalchemy.create_engine(url, isolation_level="AUTOCOMMIT")
-    schemas = [f"fadnet_fresh_{uuid.uuid4().hex[:8]}" for _ in range(ROUNDS)]
+    names = [f"fadnet_fresh_{uuid.uuid4().hex[:8]}" for _ in range(ROUNDS)]
     with engine.connect() as connection:
-        for schema in schemas:
-            connection.execute(sqlalchemy.text(f"CREATE SCHEMA {schema}"))
-    try:  # an empty schema first on the search path: the storage creates Optuna's tables there, as in a new database
-        separator = "&" if "?" in url else "?"
-        outcomes = _all_open([f"{url}{separator}options=-csearch_path%3D{schema}" for schema in schemas])
+        for name in names:
+            connection.execute(sqlalchemy.text(create.format(name)))
+    try:
+        return _all_open([url_of(name) for name in names])
     finally:
         with engine.connect() as connection:
-            for schema in schemas:
-                connection.execute(sqlalchemy.text(f"DROP SCHEMA {schema} CASCADE"))
+            for name in names:
+                connection.execute(sqlalchemy.text(drop.format(name)))
+
+
+def test_processes_opening_a_new_postgresql_schema_together_all_open_it():
+    url = postgres_url_or_skip()
+    separator = "&" if "?" in url else "?"
+    # an empty schema first on the search path: the storage creates Optuna's tables there, as in a new database
+    outcomes = _open_fresh(url, "CREATE SCHEMA {}", "DROP SCHEMA {} CASCADE",
+                           lambda schema: f"{url}{separator}options=-csearch_path%3D{schema}")
     # before the retry, nearly every round gave "(psycopg2.errors.UniqueViolation) duplicate key value violates
     # unique constraint "pg_type_typname_nsp_index""
     assert outcomes == ["ok"] * (WORKERS * ROUNDS), [o for o in outcomes if o != "ok"]
@@ -89,21 +97,9 @@ def test_each_database_s_words_for_a_schema_another_process_is_creating_count_as
 
 
 def test_processes_opening_a_new_mysql_database_together_all_open_it():
-    import sqlalchemy
-
     url = mysql_url_or_skip()
     server = url.rsplit("/", 1)[0]
-    engine = sqlalchemy.create_engine(url, isolation_level="AUTOCOMMIT")
-    databases = [f"fadnet_fresh_{uuid.uuid4().hex[:8]}" for _ in range(ROUNDS)]
-    with engine.connect() as connection:
-        for database in databases:
-            connection.execute(sqlalchemy.text(f"CREATE DATABASE {database}"))
-    try:
-        outcomes = _all_open([f"{server}/{database}" for database in databases])
-    finally:
-        with engine.connect() as connection:
-            for database in databases:
-                connection.execute(sqlalchemy.text(f"DROP DATABASE {database}"))
+    outcomes = _open_fresh(url, "CREATE DATABASE {}", "DROP DATABASE {}", lambda database: f"{server}/{database}")
     # timing-dependent (it passed here before the fix too); before "duplicate entry" counted as the race, CI's fresh
     # MariaDB gave "(pymysql.err.IntegrityError) (1062, "Duplicate entry 'v3.2.0.a' for key 'PRIMARY'")" to one of two
     # processes opening it together
