@@ -110,7 +110,8 @@ def _blocks(shape: Sequence[int], parts: dict[int, list[tuple[int, int]]] | None
 class _Cut:
     """How one tensor of a subnet is taken from the supernet's, worked out once per pair: ``shape`` and concat
     ``parts`` as :func:`slice_tensor` takes them; ``index``, the same cut as one basic index (the leading entries of
-    every dim) where no dim has several segments, else None; ``blocks``, as :func:`_blocks` gives them."""
+    every dim) where no dim has several segments, else None; ``blocks``, as :func:`_blocks` gives them, for a cut
+    without that index (None with it: its gradient is one block)."""
 
     __slots__ = ("shape", "parts", "index", "blocks")
 
@@ -119,7 +120,7 @@ class _Cut:
         slice_tensor(torch.empty(full_shape, device="meta"), self.shape, parts)  # refuses a cut that does not fit, now
         simple = all(len(parts.get(dim, ())) <= 1 and parts.get(dim, [(0, 0)])[0][0] == 0 for dim in range(len(shape)))
         self.index = tuple(slice(0, size) for size in shape) if simple else None
-        self.blocks = _blocks(self.shape, parts)
+        self.blocks = None if simple else _blocks(self.shape, parts)
 
     def take(self, full: Tensor) -> Tensor:
         """``full`` cut (the same tensor :func:`slice_tensor` gives: a view, or a concatenation of segments)."""
