@@ -148,12 +148,17 @@ class _SliceIntoGrad(torch.autograd.Function):
         full, cut = ctx.full, ctx.cut
         if full.grad is None:
             full.grad = torch.zeros_like(full)
-        if cut.index is not None:  # one block: the slice's whole gradient into its view of .grad
-            full.grad[cut.index].add_(grad)
-        else:
-            for into, out in cut.blocks:
-                full.grad[into].add_(grad[out])
+        _add_into(full.grad, grad, cut)
         return None, None
+
+
+def _add_into(full_grad: Tensor, grad: Tensor, cut: _Cut) -> None:
+    """Add a slice's gradient ``grad`` into the full tensor's gradient, where ``cut`` took the slice."""
+    if cut.index is not None:  # one block: the slice's whole gradient into its view of .grad
+        full_grad[cut.index].add_(grad)
+    else:
+        for into, out in cut.blocks:
+            full_grad[into].add_(grad[out])
 
 
 class Supernet(FADNet):
@@ -264,13 +269,17 @@ class Supernet(FADNet):
         shape[dim] = -1
         return factors.view(shape)
 
-    def sliced_state(self, encoder_ratio: int, decoder_ratio: int) -> dict[str, Tensor]:
-        """Subnet (E, D)'s parameters and buffers as slices of this supernet's (autograd-connected)."""
+    def sliced_state(self, encoder_ratio: int, decoder_ratio: int, leaves: dict[str, Tensor] | None = None) -> dict[str, Tensor]:
+        """Subnet (E, D)'s parameters and buffers as slices of this supernet's (autograd-connected), or with
+        ``leaves`` (:meth:`subnet_leaves`), its parameters from those."""
         plan = self._plan((encoder_ratio, decoder_ratio))
         scales = self._scales[(encoder_ratio, decoder_ratio)]
         direct = self.direct_slice_gradients and torch.is_grad_enabled()
-        state = {name: _SliceIntoGrad.apply(p, plan[name]) if direct and p.requires_grad else plan[name].take(p)
-                 for name, p in self.named_parameters()}
+        if leaves is not None:
+            state = dict(leaves)
+        else:
+            state = {name: _SliceIntoGrad.apply(p, plan[name]) if direct and p.requires_grad else plan[name].take(p)
+                     for name, p in self.named_parameters()}
         for name, scale in scales.items():
             state[name] = state[name] * scale.to(state[name].device, state[name].dtype)
         # buffers are copies: a subnet's train-mode forward must not move the BN statistics of the
@@ -278,11 +287,38 @@ class Supernet(FADNet):
         state.update({name: plan[name].take(b).clone() for name, b in self.named_buffers()})
         return state
 
+    def subnet_leaves(self, encoder_ratio: int, decoder_ratio: int) -> dict[str, Tensor]:
+        """Subnet (E, D)'s parameter slices as leaves of their own: detached from the supernet's parameters (views
+        of them, or copies where a cut concatenates segments), each requiring grad as its parameter does.
+
+        A forward with ``leaves=`` these and its backward write only these tensors' ``.grad``, never the
+        supernet's, so several subnets can run forward and backward at once (in threads); afterwards
+        :meth:`add_leaf_gradients` adds each subnet's gradients into the supernet's ``.grad``, in a fixed order.
+        """
+        plan = self._plan((encoder_ratio, decoder_ratio))
+        return {name: plan[name].take(p).detach().requires_grad_(p.requires_grad) for name, p in self.named_parameters()}
+
+    def add_leaf_gradients(self, encoder_ratio: int, decoder_ratio: int, leaves: dict[str, Tensor]) -> None:
+        """Add the ``.grad`` of subnet (E, D)'s :meth:`subnet_leaves` into the supernet's ``.grad`` (made, zeros, where
+        there is none), each block where :meth:`sliced_state` cut it: what the backward through the connected
+        slices adds, in the same order."""
+        plan = self._plan((encoder_ratio, decoder_ratio))
+        for name, full in self.named_parameters():
+            grad = leaves[name].grad
+            if grad is None:
+                continue
+            if full.grad is None:
+                full.grad = torch.zeros_like(full)
+            _add_into(full.grad, grad, plan[name])
+
     def forward(self, left: Tensor, right: Tensor, return_initial: bool = False,  # noqa: ANN201 - as FADNet
-                ratios: Pair | None = None, return_correlation: bool = False):
-        if ratios is None or tuple(ratios) == self.largest:
+                ratios: Pair | None = None, return_correlation: bool = False, leaves: dict[str, Tensor] | None = None):
+        """FADNet's forward at the full width, or of subnet ``ratios`` (with ``leaves``: from those, see
+        :meth:`subnet_leaves`)."""
+        if (ratios is None or tuple(ratios) == self.largest) and leaves is None:
             return super().forward(left, right, return_initial, return_correlation)
-        state = self.sliced_state(*ratios)
+        ratios = self.largest if ratios is None else ratios
+        state = self.sliced_state(*ratios, leaves=leaves)
         template = self._templates[tuple(ratios)]
         # the subnet runs in the supernet's layout (its weights are slices of the supernet's): channels_last
         # where the trainer chooses it, as for any network (oneDNN's NHWC convolutions; 1.14-1.22x a sandwich step)

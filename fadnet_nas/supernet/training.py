@@ -22,6 +22,8 @@ round, epoch, step), so a resumed run draws the same ones.
 from __future__ import annotations
 
 import contextlib
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -87,6 +89,8 @@ class SupernetTrainer(Trainer):
                                 f"configured spec {config.spec.name}")
         # slices add into .grad themselves, past AccumulateGrad's hooks: not under DDP, which all-reduces there
         self.network.direct_slice_gradients = config.world_size == 1
+        #: the threads of :meth:`_parallel_step` beside the calling one (made at its first step)
+        self._pool: ThreadPoolExecutor | None = None
 
     def _build_network(self) -> Supernet:
         return Supernet(self.base, self.pairs, self.input_scaling)
@@ -135,6 +139,32 @@ class SupernetTrainer(Trainer):
             self._calibration = calibration_batches(self.train_data, cfg.crop_size, self.calibration_count, cfg.batch_size, cfg.seed)
         return recalibrate_bn(model, self._calibration, self.device).eval()
 
+    def thread_groups(self, subnets: list[Pair], threads: int | None = None) -> list[tuple[list[Pair], int]] | None:
+        """How a step's subnets run at once: (subnets, intra-op threads) per Python thread, or None to run them one
+        after another (on all threads each).
+
+        Groups where the run allows it (``config.parallel_subnets``, a CPU, no DDP, no distillation, at least two
+        intra-op threads and two subnets): ``min(threads, subnets)`` groups, filled largest first (by parameter count)
+        into the lightest group, each with ``threads // groups`` threads (the first groups one more where they do not
+        divide). On a CPU two single-threaded subnets at once get more from two cores than one subnet on both:
+        oneDNN's kernels for these narrow layers use a second thread poorly (benchmarks/README.md).
+        """
+        cfg = self.config
+        threads = torch.get_num_threads() if threads is None else threads
+        if (not cfg.parallel_subnets or self.device.type != "cpu" or cfg.world_size > 1 or self.sandwich.distill > 0
+                or threads < 2 or len(subnets) < 2):
+            return None
+        count = min(threads, len(subnets))
+        size = {pair: sum(leaf.numel() for leaf in self.network.subnet_leaves(*pair).values()) for pair in subnets}
+        groups: list[list[Pair]] = [[] for _ in range(count)]
+        load = [0] * count
+        for pair in sorted(subnets, key=lambda q: (-size[q], q)):
+            lightest = min(range(count), key=lambda i: (load[i], i))
+            groups[lightest].append(pair)
+            load[lightest] += size[pair]
+        return [(sorted(group, key=subnets.index), threads // count + (i < threads % count))
+                for i, group in enumerate(groups)]
+
     def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
         left, right, gt, valid = self._on_device(batch)
         max_disp = self.config.spec.max_disp
@@ -142,6 +172,9 @@ class SupernetTrainer(Trainer):
         subnets = self.subnets_at(p.round, p.epoch, p.step, p.global_step)
         matching = self.matching_weight
         self.optimizer.zero_grad(set_to_none=True)
+        groups = self.thread_groups(subnets)
+        if groups is not None:
+            return self._parallel_step(subnets, groups, (left, right, gt, valid), weights)
         total, largest_epe, teacher = 0.0, float("nan"), None
         for i, pair in enumerate(subnets):
             last = i == len(subnets) - 1
@@ -165,3 +198,72 @@ class SupernetTrainer(Trainer):
                     teacher = (target, (target > 0) & (target < max_disp))
         self.optimizer_step()
         return total / len(subnets), largest_epe
+
+    def _parallel_step(self, subnets: list[Pair], groups: list[tuple[list[Pair], int]], tensors: tuple[torch.Tensor, ...],
+                       weights: tuple[float, ...]) -> tuple[float, float]:
+        """The sandwich step with ``groups`` (:meth:`thread_groups`) running at once, one Python thread each.
+
+        Each subnet but the supernet's full width runs on :meth:`Supernet.subnet_leaves` of its own, so the threads
+        write no tensor in common (the full width, in one thread, accumulates into ``.grad`` itself); the other
+        subnets' gradients are then added into the supernet's in the order of ``subnets``, as the sequential step
+        adds them. A subnet's result depends on its thread count, not on which thread or group it ran in.
+        """
+        network = self.network
+        for pair in subnets:  # templates and cuts are made here, not in the threads
+            network._plan(pair)
+        results: dict[Pair, tuple[dict | None, float, float]] = {}
+        errors: list[BaseException] = []
+        running = [len(groups)]
+        lock = threading.Lock()
+
+        def run(group: list[Pair], threads: int) -> None:
+            before = torch.get_num_threads()  # per thread: OpenMP's thread count is the calling thread's own
+            torch.set_num_threads(threads)
+            try:
+                for pair in group:
+                    results[pair] = self._subnet_pass(pair, tensors, weights, first=pair == subnets[0])
+                with lock:
+                    running[0] -= 1
+                    others = running[0] > 0
+                if others and not errors:  # a group still runs: make the next step's batch meanwhile
+                    self.prefetch_batch()
+            except BaseException as error:  # re-raised by the step, after every thread has stopped
+                errors.append(error)
+            finally:
+                torch.set_num_threads(before)
+
+        if self._pool is None or self._pool._max_workers < len(groups) - 1:
+            self._pool = ThreadPoolExecutor(max_workers=len(groups) - 1, thread_name_prefix="sandwich")
+        futures = [self._pool.submit(run, group, threads) for group, threads in groups[1:]]
+        try:
+            run(*groups[0])
+        finally:
+            for future in futures:
+                future.result()
+        if errors:
+            raise errors[0]
+        total = 0.0
+        for pair in subnets:
+            leaves, loss, _ = results[pair]
+            if leaves is not None:
+                network.add_leaf_gradients(*pair, leaves)
+            total += loss
+        self.optimizer_step()
+        return total / len(subnets), results[subnets[0]][2]
+
+    def _subnet_pass(self, pair: Pair, tensors: tuple[torch.Tensor, ...], weights: tuple[float, ...], first: bool
+                     ) -> tuple[dict | None, float, float]:
+        """One subnet's forward, loss and backward in the calling thread: (its leaves, or None for the full width,
+        whose gradients go into ``.grad`` directly; the loss; the train EPE where ``first``, else NaN)."""
+        left, right, gt, valid = tensors
+        network = self.network
+        leaves = None if pair == network.largest else network.subnet_leaves(*pair)
+        with torch.autocast(self.device.type, enabled=self.amp):  # autocast is per thread
+            outputs = self.forward_model(left, right, ratios=pair, return_correlation=bool(self.matching_weight),
+                                         leaves=leaves)
+        _, final, loss = self.outputs_loss(outputs, gt, valid, weights)
+        if not torch.isfinite(loss):
+            raise TrainingError(f"non-finite loss ({loss.item()}) of subnet E={pair[0]} D={pair[1]} {self._where()}")
+        self.scaler.scale(loss).backward()
+        epe = self._train_epe(final[0].detach(), gt, valid) if first else float("nan")
+        return leaves, loss.item(), epe

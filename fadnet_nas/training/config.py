@@ -52,6 +52,9 @@ class TrainConfig:
     train_backend: str = "eager"
     #: train in channels_last (True) or NCHW (False); None: channels_last on the CPU (see :func:`training_layout`)
     channels_last: bool | None = None
+    #: a supernet's sandwich step on the CPU runs its subnets at once, in Python threads that share the intra-op
+    #: threads (:meth:`~fadnet_nas.supernet.training.SupernetTrainer.thread_groups`); False: one after another
+    parallel_subnets: bool = True
 
 
 TRAIN_BACKENDS = ("eager", "compiled")

@@ -20,6 +20,7 @@ batch, and only rank 0 writes files.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -60,6 +61,42 @@ class _Round:
     started: float
     losses: list[float] = field(default_factory=list)
     epes: list[float] = field(default_factory=list)
+
+
+class _Lookahead:
+    """An iterator over a loader's batches whose next one another thread can make early (:meth:`prefetch`).
+
+    One thread at a time advances the loader (a lock); what a prefetch raised is raised where the batch is taken.
+    """
+
+    def __init__(self, batches: Any) -> None:
+        self._iterator = iter(batches)
+        self._lock = threading.Lock()
+        self._ready: tuple | None = None  # (batch,), (): the end, or (None, exception)
+
+    def prefetch(self) -> None:
+        with self._lock:
+            if self._ready is None:
+                try:
+                    self._ready = (next(self._iterator),)
+                except StopIteration:
+                    self._ready = ()
+                except Exception as error:  # raised again by __next__, in the loop's thread
+                    self._ready = (None, error)
+
+    def __iter__(self) -> _Lookahead:
+        return self
+
+    def __next__(self) -> Any:
+        with self._lock:
+            if self._ready is None:
+                return next(self._iterator)
+            ready, self._ready = self._ready, None
+        if not ready:
+            raise StopIteration
+        if len(ready) == 2:
+            raise ready[1]
+        return ready[0]
 
 
 class Trainer:
@@ -127,6 +164,8 @@ class Trainer:
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
+        #: the current epoch's batches while its steps run (see :meth:`prefetch_batch`)
+        self._batches: _Lookahead | None = None
 
     @property
     def final_network(self) -> torch.nn.Module:
@@ -259,10 +298,24 @@ class Trainer:
         bar = tqdm(total=current.steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
                    desc=f"round {p.round + 1}/{len(self.config.schedule.rounds)} epoch {p.epoch + 1}/{current.epochs}",
                    dynamic_ncols=True)
-        for batch in self._loader(p.round, p.epoch, current.steps, p.step):
-            self._step(batch, current, bar)
-            self._after_step(bar, every)
+        self._batches = _Lookahead(self._loader(p.round, p.epoch, current.steps, p.step))
+        try:
+            for batch in self._batches:
+                self._step(batch, current, bar)
+                self._after_step(bar, every)
+        finally:
+            self._batches = None
         bar.close()
+
+    def prefetch_batch(self) -> None:
+        """Make the epoch's next batch now, in the calling thread (the loop then takes it instead of making it).
+
+        For a step that leaves a thread idle (the sandwich's subnet groups finish at different times): the batches
+        are functions of their position, so making one sooner, or in another thread, gives the same batch. Does
+        nothing outside an epoch, with a worker process making the batches, or when the next one is made already.
+        """
+        if self._batches is not None and self.config.workers == 0:
+            self._batches.prefetch()
 
     def _step(self, batch: dict, current: _Round, bar: tqdm) -> None:
         """One step on ``batch``: its corrupt samples reported, the rate set, the update and the average's."""

@@ -313,6 +313,91 @@ def test_the_sandwich_draws_largest_smallest_and_distinct_random_subnets_by_posi
     assert trainer.subnets_at(1, 0, 3) == trainer.subnets_at(1, 0, 3)
 
 
+def _threads(count: int):
+    """A context that runs its body with ``count`` intra-op threads, then restores the count."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def scope():
+        before = torch.get_num_threads()
+        torch.set_num_threads(count)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+    return scope()
+
+
+def test_subnets_run_at_once_in_thread_groups_only_on_a_cpu_with_threads_to_share(tmp_path):
+    trainer = _trainer(_tiny(tmp_path), None)
+    three = [(2, 2), (1, 1), (2, 1)]
+    groups = trainer.thread_groups(three, threads=2)
+    assert groups == [([(2, 2)], 1), ([(1, 1), (2, 1)], 1)]  # the most parameters alone; the rest to the lighter group
+    assert trainer.thread_groups(three, threads=4) == [([(2, 2)], 2), ([(2, 1)], 1), ([(1, 1)], 1)]
+    assert trainer.thread_groups(three, threads=1) is None
+    assert trainer.thread_groups([(2, 2)], threads=2) is None
+    sequential = _trainer(_tiny(tmp_path), None)
+    sequential.config.parallel_subnets = False
+    assert sequential.thread_groups(three, threads=2) is None
+    distilled = _trainer(_tiny(tmp_path, sandwich=Sandwich(distill=0.5)), None)
+    assert distilled.thread_groups(three, threads=2) is None  # the others fit the largest's prediction: it goes first
+
+
+def test_a_parallel_sandwich_step_trains_the_weights_of_the_sequential_one_to_the_bit(tmp_path, monkeypatch):
+    """Subnets at once on two threads of one intra-op thread each, against one after another on one thread: each
+    subnet runs the same single-threaded kernels, the gradients are added in the same order, and the batches made
+    early by an idle thread are the batches."""
+    settings = _tiny(tmp_path, steps=6, sandwich=Sandwich(random_subnets=1))
+    seen: set[str] = set()
+    original = SupernetTrainer._subnet_pass
+
+    def recording(self, pair, *args, **kwargs):
+        import threading
+
+        seen.add(threading.current_thread().name.split("_")[0])
+        return original(self, pair, *args, **kwargs)
+
+    monkeypatch.setattr(SupernetTrainer, "_subnet_pass", recording)
+    early = []
+    prefetch = SupernetTrainer.prefetch_batch
+    monkeypatch.setattr(SupernetTrainer, "prefetch_batch", lambda self: early.append(1) or prefetch(self))
+    with _threads(1):
+        one = _trainer(settings, tmp_path / "sequential")
+        one.run()
+    assert not seen  # one thread: the sequential step
+    with _threads(2):
+        both = _trainer(settings, tmp_path / "parallel")
+        both.run()
+    assert seen == {"MainThread", "sandwich"} and early  # and the next batches were made while a group still ran
+    assert weights_checksum(both.network) == weights_checksum(one.network)
+    assert weights_checksum(both.average.module) == weights_checksum(one.average.module)
+
+
+def test_an_error_in_a_subnet_thread_fails_the_step_after_every_thread_has_stopped(tmp_path, monkeypatch):
+    import threading
+
+    trainer = _trainer(_tiny(tmp_path, steps=4), None)
+    current, finished = threading.local(), []
+    original_pass, original_loss = SupernetTrainer._subnet_pass, SupernetTrainer.outputs_loss
+
+    def passing(self, pair, *args, **kwargs):
+        current.pair = pair
+        result = original_pass(self, pair, *args, **kwargs)
+        finished.append(pair)
+        return result
+
+    def nan_for_the_largest(self, *args, **kwargs):
+        initial, final, loss = original_loss(self, *args, **kwargs)
+        return initial, final, loss * float("nan") if current.pair == (2, 2) else loss
+
+    monkeypatch.setattr(SupernetTrainer, "_subnet_pass", passing)
+    monkeypatch.setattr(SupernetTrainer, "outputs_loss", nan_for_the_largest)
+    with _threads(2), pytest.raises(fadnet_nas.errors.TrainingError, match=r"non-finite loss \(nan\) of subnet E=2 D=2"):
+        trainer.run()
+    assert sorted(finished) == [(1, 1), (2, 1)]  # the other group ran to its end before the step failed
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("supernets")
