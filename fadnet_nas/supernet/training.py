@@ -22,6 +22,7 @@ round, epoch, step), so a resumed run draws the same ones.
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
@@ -89,8 +90,11 @@ class SupernetTrainer(Trainer):
                                 f"configured spec {config.spec.name}")
         # slices add into .grad themselves, past AccumulateGrad's hooks: not under DDP, which all-reduces there
         self.network.direct_slice_gradients = config.world_size == 1
-        #: the threads of :meth:`_parallel_step` beside the calling one (made at its first step)
+        #: the threads of :meth:`_parallel_step` beside the calling one (made at its first step), and how many
         self._pool: ThreadPoolExecutor | None = None
+        self._pool_size = 0
+        #: elements of each pair's parameters and buffers, which :meth:`thread_groups` balances
+        self._sizes: dict[Pair, int] = {}
 
     def _build_network(self) -> Supernet:
         return Supernet(self.base, self.pairs, self.input_scaling)
@@ -144,7 +148,7 @@ class SupernetTrainer(Trainer):
         after another (on all threads each).
 
         Groups where the run allows it (``config.parallel_subnets``, a CPU, no DDP, no distillation, at least two
-        intra-op threads and two subnets): ``min(threads, subnets)`` groups, filled largest first (by parameter count)
+        intra-op threads and two subnets): ``min(threads, subnets)`` groups, filled largest first (by tensor elements)
         into the lightest group, each with ``threads // groups`` threads (the first groups one more where they do not
         divide). On a CPU two single-threaded subnets at once get more from two cores than one subnet on both:
         oneDNN's kernels for these narrow layers use a second thread poorly (benchmarks/README.md).
@@ -155,7 +159,8 @@ class SupernetTrainer(Trainer):
                 or threads < 2 or len(subnets) < 2):
             return None
         count = min(threads, len(subnets))
-        size = {pair: sum(leaf.numel() for leaf in self.network.subnet_leaves(*pair).values()) for pair in subnets}
+        size = {pair: self._sizes.setdefault(pair, sum(math.prod(cut.shape) for cut in self.network._plan(pair).values()))
+                for pair in subnets}
         groups: list[list[Pair]] = [[] for _ in range(count)]
         load = [0] * count
         for pair in sorted(subnets, key=lambda q: (-size[q], q)):
@@ -232,8 +237,11 @@ class SupernetTrainer(Trainer):
             finally:
                 torch.set_num_threads(before)
 
-        if self._pool is None or self._pool._max_workers < len(groups) - 1:
-            self._pool = ThreadPoolExecutor(max_workers=len(groups) - 1, thread_name_prefix="sandwich")
+        if self._pool is None or self._pool_size < len(groups) - 1:
+            if self._pool is not None:
+                self._pool.shutdown()
+            self._pool_size = len(groups) - 1
+            self._pool = ThreadPoolExecutor(max_workers=self._pool_size, thread_name_prefix="sandwich")
         futures = [self._pool.submit(run, group, threads) for group, threads in groups[1:]]
         try:
             run(*groups[0])
