@@ -159,8 +159,10 @@ class SupernetTrainer(Trainer):
                 or threads < 2 or len(subnets) < 2):
             return None
         count = min(threads, len(subnets))
-        size = {pair: self._sizes.setdefault(pair, sum(math.prod(cut.shape) for cut in self.network._plan(pair).values()))
-                for pair in subnets}
+        for pair in subnets:
+            if pair not in self._sizes:
+                self._sizes[pair] = sum(math.prod(cut.shape) for cut in self.network._plan(pair).values())
+        size = self._sizes
         groups: list[list[Pair]] = [[] for _ in range(count)]
         load = [0] * count
         for pair in sorted(subnets, key=lambda q: (-size[q], q)):
