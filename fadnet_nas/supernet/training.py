@@ -212,8 +212,10 @@ class SupernetTrainer(Trainer):
 
         Each subnet but the supernet's full width runs on :meth:`Supernet.subnet_leaves` of its own, so the threads
         write no tensor in common (the full width, in one thread, accumulates into ``.grad`` itself); the other
-        subnets' gradients are then added into the supernet's in the order of ``subnets``, as the sequential step
-        adds them. A subnet's result depends on its thread count, not on which thread or group it ran in.
+        subnets' gradients are added into the supernet's in the order of ``subnets``, as the sequential step adds
+        them, each as soon as it and those before it are done, by a thread whose group has finished (while another
+        group still runs); such a thread then makes the next step's batch. A subnet's result depends on its thread
+        count, not on which thread or group it ran in.
         """
         network = self.network
         for pair in subnets:  # templates and cuts are made here, not in the threads
@@ -221,21 +223,68 @@ class SupernetTrainer(Trainer):
         results: dict[Pair, tuple[dict | None, float, float]] = {}
         errors: list[BaseException] = []
         running = [len(groups)]
-        lock = threading.Lock()
+        changed = threading.Condition()  # over results, errors, running and added; notified when one changes
+        adding = threading.Lock()  # held by the one thread adding gradients into .grad
+        added = [0]  # subnets[:added] are in .grad
+
+        def next_ready() -> Pair | None:  # under ``changed``
+            if errors or added[0] == len(subnets) or subnets[added[0]] not in results:
+                return None
+            return subnets[added[0]]
+
+        def add_ready() -> None:
+            """Add the gradients of the finished subnets next in order (a thread already adding is left to it)."""
+            while True:
+                if not adding.acquire(blocking=False):
+                    return  # the thread adding looks again after letting go, so it sees what was finished meanwhile
+                try:
+                    while True:
+                        with changed:
+                            pair = next_ready()
+                        if pair is None:
+                            break
+                        leaves = results[pair][0]
+                        if leaves is not None:
+                            network.add_leaf_gradients(*pair, leaves)
+                        with changed:
+                            added[0] += 1
+                finally:
+                    adding.release()
+                with changed:
+                    if next_ready() is None:
+                        return
+
+        def idle() -> None:
+            """While another group runs: add what is ready, make the next step's batch, then add each as it comes."""
+            add_ready()
+            self.prefetch_batch()
+            while True:
+                add_ready()
+                with changed:
+                    if errors or not running[0] or added[0] == len(subnets):
+                        return
+                    if next_ready() is None:
+                        changed.wait()
 
         def run(group: list[Pair], threads: int) -> None:
             before = torch.get_num_threads()  # per thread: OpenMP's thread count is the calling thread's own
             torch.set_num_threads(threads)
             try:
                 for pair in group:
-                    results[pair] = self._subnet_pass(pair, tensors, weights, first=pair == subnets[0])
-                with lock:
+                    result = self._subnet_pass(pair, tensors, weights, first=pair == subnets[0])
+                    with changed:
+                        results[pair] = result
+                        changed.notify_all()
+                with changed:
                     running[0] -= 1
-                    others = running[0] > 0
-                if others and not errors:  # a group still runs: make the next step's batch meanwhile
-                    self.prefetch_batch()
+                    others = running[0] > 0 and not errors
+                    changed.notify_all()
+                if others:
+                    idle()
             except BaseException as error:  # re-raised by the step, after every thread has stopped
-                errors.append(error)
+                with changed:
+                    errors.append(error)
+                    changed.notify_all()
             finally:
                 torch.set_num_threads(before)
 
@@ -252,14 +301,11 @@ class SupernetTrainer(Trainer):
                 future.result()
         if errors:
             raise errors[0]
-        total = 0.0
-        for pair in subnets:
-            leaves, loss, _ = results[pair]
-            if leaves is not None:
-                network.add_leaf_gradients(*pair, leaves)
-            total += loss
+        add_ready()  # every thread has stopped: what is left, in order
+        if added[0] != len(subnets):
+            raise RuntimeError(f"the gradients of {len(subnets) - added[0]} of the step's subnets were not added")
         self.optimizer_step()
-        return total / len(subnets), results[subnets[0]][2]
+        return sum(results[pair][1] for pair in subnets) / len(subnets), results[subnets[0]][2]
 
     def _subnet_pass(self, pair: Pair, tensors: tuple[torch.Tensor, ...], weights: tuple[float, ...], first: bool
                      ) -> tuple[dict | None, float, float]:

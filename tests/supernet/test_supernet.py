@@ -374,6 +374,41 @@ def test_a_parallel_sandwich_step_trains_the_weights_of_the_sequential_one_to_th
     assert weights_checksum(both.average.module) == weights_checksum(one.average.module)
 
 
+def test_the_subnets_gradients_are_added_in_the_steps_order_whichever_thread_adds_them(tmp_path, monkeypatch):
+    """A thread whose group is done adds what is ready while another group runs; the adds keep the sandwich's order
+    (largest, smallest, random), which the sequential step's sums have, whatever group finished first."""
+    import time
+
+    settings = _tiny(tmp_path, steps=6, sandwich=Sandwich(random_subnets=2))
+    trainer = _trainer(settings, None)
+    steps, added = [], []
+    original_step, original_add, original_pass = (SupernetTrainer._parallel_step, Supernet.add_leaf_gradients,
+                                                  SupernetTrainer._subnet_pass)
+
+    def step(self, subnets, *args, **kwargs):
+        steps.append(list(subnets))
+        added.append([])
+        return original_step(self, subnets, *args, **kwargs)
+
+    def add(self, e, d, leaves):
+        added[-1].append((e, d))
+        return original_add(self, e, d, leaves)
+
+    def slow_smallest(self, pair, *args, **kwargs):
+        if pair == (1, 1):  # the smallest finishes last: its group's adds wait, and the others' wait for it
+            time.sleep(0.05)
+        return original_pass(self, pair, *args, **kwargs)
+
+    monkeypatch.setattr(SupernetTrainer, "_parallel_step", step)
+    monkeypatch.setattr(Supernet, "add_leaf_gradients", add)
+    monkeypatch.setattr(SupernetTrainer, "_subnet_pass", slow_smallest)
+    with _threads(2):
+        trainer.run()
+    assert steps and len(steps) == len(added)
+    for subnets, pairs in zip(steps, added):
+        assert pairs == [p for p in subnets if p != trainer.network.largest]  # the full width adds into .grad itself
+
+
 def test_an_error_in_a_subnet_thread_fails_the_step_after_every_thread_has_stopped(tmp_path, monkeypatch):
     import threading
 
