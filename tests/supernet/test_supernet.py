@@ -409,6 +409,34 @@ def test_the_subnets_gradients_are_added_in_the_steps_order_whichever_thread_add
         assert pairs == [p for p in subnets if p != trainer.network.largest]  # the full width adds into .grad itself
 
 
+def test_an_error_while_adding_a_subnets_gradients_fails_the_step_without_a_hang(tmp_path, monkeypatch):
+    import threading
+
+    trainer = _trainer(_tiny(tmp_path, steps=4), None)
+    original = Supernet.add_leaf_gradients
+
+    def failing(self, e, d, leaves):
+        if (e, d) == (1, 1):
+            raise RuntimeError("no room for the gradients of E=1 D=1")
+        return original(self, e, d, leaves)
+
+    monkeypatch.setattr(Supernet, "add_leaf_gradients", failing)
+    raised = []
+
+    def train() -> None:
+        torch.set_num_threads(2)
+        try:
+            trainer.run()
+        except RuntimeError as error:
+            raised.append(error)
+
+    runner = threading.Thread(target=train, daemon=True)
+    runner.start()
+    runner.join(timeout=120)
+    assert not runner.is_alive(), "the step hung after a failed add"
+    assert len(raised) == 1 and "E=1 D=1" in str(raised[0])
+
+
 def test_an_error_in_a_subnet_thread_fails_the_step_after_every_thread_has_stopped(tmp_path, monkeypatch):
     import threading
 
