@@ -13,7 +13,10 @@ to the first tree, and the share of the CPU's fp32 peak that the step's FLOPs (f
     python benchmarks/bench_train_step.py --tree /tmp/before --tree . [--workloads train,sandwich]
     python benchmarks/bench_train_step.py --tree '.@{"channels_last": false}' --tree .   # one tree, two settings
 
-A tree may carry TrainConfig fields of its own after an ``@``, as JSON (merged over ``--options``).
+A tree may carry TrainConfig fields of its own after an ``@``, as JSON (merged over ``--options``), and
+``"threads"``, its process's intra-op threads instead of ``--threads``:
+
+    python benchmarks/bench_train_step.py --tree . --tree '.@{"threads": 1, "workers": 1}' --workloads train
 
 Only a quiet machine gives ratios worth reporting: on two cores shared with other work, OpenMP's
 barriers make a two-thread step up to 6x slower, far more than the work it has lost.
@@ -38,7 +41,8 @@ def _child(workload: str, steps: int, warmup: int, threads: int, options: str) -
     """Run in the timed process: build the workload's trainer from the imported tree and time its steps."""
     import torch
 
-    torch.set_num_threads(threads)
+    extra = json.loads(options) if options else {}
+    torch.set_num_threads(int(extra.pop("threads", threads)))  # a tree's own thread count, else --threads
     import fadnet_nas
     try:  # the process settings every command starts with (oneDNN's primitive cache), where the tree has them
         from fadnet_nas.cli.runner import prepare_process
@@ -50,7 +54,6 @@ def _child(workload: str, steps: int, warmup: int, threads: int, options: str) -
     from fadnet_nas.data.synthetic import synthetic_stages
     from fadnet_nas.training import TrainConfig, Trainer, load_schedule
 
-    extra = json.loads(options) if options else {}
     known = set(TrainConfig.__dataclass_fields__)
     extra = {k: v for k, v in extra.items() if k in known}  # an older tree may not have a newer option
     stages = synthetic_stages("default", 128, 256)
