@@ -177,7 +177,6 @@ class SupernetTrainer(Trainer):
         max_disp = self.config.spec.max_disp
         p = self.position
         subnets = self.subnets_at(p.round, p.epoch, p.step, p.global_step)
-        matching = self.matching_weight
         self.optimizer.zero_grad(set_to_none=True)
         groups = self.thread_groups(subnets)
         if groups is not None:
@@ -188,14 +187,7 @@ class SupernetTrainer(Trainer):
             # DDP: gradients are averaged across ranks once, after the last subnet's backward
             defer_sync = self.config.world_size > 1 and not last
             with self.forward_model.no_sync() if defer_sync else contextlib.nullcontext():
-                with torch.autocast(self.device.type, enabled=self.amp):
-                    outputs = self.forward_model(left, right, ratios=pair, return_correlation=bool(matching))
-                initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
-                if teacher is not None and self.sandwich.distill > 0:
-                    target, ok = teacher
-                    loss = loss + self.sandwich.distill * fadnet_loss(initial, final, target, ok, weights, max_disp)
-                if not torch.isfinite(loss):
-                    raise TrainingError(f"non-finite loss ({loss.item()}) of subnet E={pair[0]} D={pair[1]} {self._where()}")
+                final, loss = self._subnet_loss(pair, (left, right, gt, valid), weights, teacher=teacher)
                 self.scaler.scale(loss).backward()
             total += loss.item()
             if i == 0:
@@ -311,15 +303,27 @@ class SupernetTrainer(Trainer):
                      ) -> tuple[dict | None, float, float]:
         """One subnet's forward, loss and backward in the calling thread: (its leaves, or None for the full width,
         whose gradients go into ``.grad`` directly; the loss; the train EPE where ``first``, else NaN)."""
-        left, right, gt, valid = tensors
         network = self.network
         leaves = None if pair == network.largest else network.subnet_leaves(*pair)
+        final, loss = self._subnet_loss(pair, tensors, weights, leaves=leaves)
+        self.scaler.scale(loss).backward()
+        epe = self._train_epe(final[0].detach(), tensors[2], tensors[3]) if first else float("nan")
+        return leaves, loss.item(), epe
+
+    def _subnet_loss(self, pair: Pair, tensors: tuple[torch.Tensor, ...], weights: tuple[float, ...],
+                     leaves: dict | None = None, teacher: tuple[torch.Tensor, torch.Tensor] | None = None
+                     ) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Subnet ``pair``'s forward (on ``leaves`` where given) and loss, with the distillation term against
+        ``teacher`` (the largest's detached prediction and its mask) where the sandwich distils: (its final outputs,
+        the loss); a non-finite loss fails the step with the subnet named."""
+        left, right, gt, valid = tensors
         with torch.autocast(self.device.type, enabled=self.amp):  # autocast is per thread
             outputs = self.forward_model(left, right, ratios=pair, return_correlation=bool(self.matching_weight),
                                          leaves=leaves)
-        _, final, loss = self.outputs_loss(outputs, gt, valid, weights)
+        initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
+        if teacher is not None and self.sandwich.distill > 0:
+            target, ok = teacher
+            loss = loss + self.sandwich.distill * fadnet_loss(initial, final, target, ok, weights, self.config.spec.max_disp)
         if not torch.isfinite(loss):
             raise TrainingError(f"non-finite loss ({loss.item()}) of subnet E={pair[0]} D={pair[1]} {self._where()}")
-        self.scaler.scale(loss).backward()
-        epe = self._train_epe(final[0].detach(), gt, valid) if first else float("nan")
-        return leaves, loss.item(), epe
+        return final, loss
