@@ -31,7 +31,7 @@ from torch.utils.data import Dataset
 
 from .base import Transform
 from .sample import Split, StereoSample, check_split
-from .textures import photometric_change, random_texture
+from .textures import photometric_change, pixel_grid, random_texture
 
 #: Sample counts when none is given: "train" (and "all") and "val".
 DEFAULT_COUNTS = {"train": 1000, "all": 1000, "val": 100}
@@ -188,7 +188,7 @@ def _sample_texture(layer: _Layer, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def _render_left(layers: list[_Layer], h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     background = layers[0]
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    ys, xs = pixel_grid(h, w)
     image = background.texture[:h, :w].copy()
     disparity = background.disparity(xs, ys).astype(np.float32)
     for layer in layers[1:]:
@@ -208,7 +208,7 @@ def _render_left(layers: list[_Layer], h: int, w: int) -> tuple[np.ndarray, np.n
 
 def _render_right(layers: list[_Layer], h: int, w: int) -> np.ndarray:
     background = layers[0]
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    ys, xs = pixel_grid(h, w)
     x_left = background.left_x(xs, ys)
     image = _sample_texture(background, x_left, ys)
     depth = background.disparity(x_left, ys)
@@ -229,7 +229,7 @@ def _render_right(layers: list[_Layer], h: int, w: int) -> np.ndarray:
 def _visible_in_right(layers: list[_Layer], disparity: np.ndarray, max_disp: float) -> np.ndarray:
     """Left pixels whose surface point is inside the right frame and nearest there."""
     h, w = disparity.shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    ys, xs = pixel_grid(h, w)
     x_right = xs - disparity
     hidden = (x_right < 0) | (x_right > w - 1)
     for layer in layers:

@@ -9,12 +9,22 @@ the right view samples them at sub-pixel positions.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
 import numpy as np
 
 _NOISE_CELLS_PX = (2, 3, 4, 6, 8, 12, 16, 24, 32, 48)
+
+
+@functools.lru_cache(maxsize=256)
+def pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(ys, xs)``: each pixel's row and column as float32 ``(height, width)`` arrays, read-only (shared
+    between calls, as every sample of one size asks for the same grid)."""
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    ys.flags.writeable = xs.flags.writeable = False
+    return ys, xs
 
 
 def smooth_noise(rng: np.random.Generator, height: int, width: int, cell_px: int) -> np.ndarray:
@@ -39,7 +49,7 @@ def _multiscale_noise(rng: np.random.Generator, height: int, width: int, min_cel
 
 
 def _waves(rng: np.random.Generator, height: int, width: int, checker: bool) -> np.ndarray:
-    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    ys, xs = pixel_grid(height, width)
     angle = rng.uniform(0, np.pi)
     periods = rng.uniform(5.0, 24.0, size=2)
     u = xs * np.cos(angle) + ys * np.sin(angle)
@@ -88,11 +98,17 @@ def random_texture(rng: np.random.Generator, height: int, width: int, weak: floa
     mean = rng.uniform(40.0, 215.0, size=3).astype(np.float32)
     tint = 0.6 + 0.4 * rng.uniform(-1.0, 1.0, size=3) ** 3
     contrast = (rng.uniform(25.0, 90.0) * tint).astype(np.float32)
-    texture = mean + pattern[:, :, None] * contrast
+    # mean + pattern * contrast, a channel at a time: numpy's broadcast over a last axis of 3 runs 5x slower
+    texture = np.empty((height, width, 3), dtype=np.result_type(pattern, contrast))
+    for c in range(3):
+        np.multiply(pattern, contrast[c], out=texture[:, :, c])
+        texture[:, :, c] += mean[c]
     if rng.random() < 0.5:
         chroma = np.stack([smooth_noise(rng, height, width, 32) for _ in range(3)], axis=-1)
-        texture = texture + rng.uniform(4.0, 15.0) * chroma
-    return np.clip(texture, 0.0, 255.0).astype(np.float32)
+        chroma *= rng.uniform(4.0, 15.0)
+        texture += chroma
+    # in place, then float32 (a stripe texture's pattern is float64): the values of clipping a copy
+    return np.clip(texture, 0.0, 255.0, out=texture).astype(np.float32, copy=False)
 
 
 def photometric_change(image: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
@@ -109,6 +125,17 @@ def photometric_change(image: np.ndarray, rng: np.random.Generator, strength: fl
     if strength != 1.0:
         gain, bias, noise_std = 1.0 + strength * (gain - 1.0), strength * bias, strength * noise_std
         gamma = gamma**strength
-    noise = (rng.random(image.shape, dtype=np.float32) - 0.5) * np.float32(math.sqrt(12.0) * noise_std)
-    response = np.clip(image / 255.0 * gain.astype(np.float32) + bias, 0.0, 1.0) ** gamma
-    return np.clip(255.0 * response + noise, 0.0, 255.0).astype(np.float32)
+    noise = rng.random(image.shape, dtype=np.float32)
+    noise -= 0.5
+    noise *= np.float32(math.sqrt(12.0) * noise_std)
+    # the same float32 operations in the same order as written out, in one buffer (a sample's largest cost is
+    # its passes over fresh arrays): clip(image / 255 * gain + bias, 0, 1) ** gamma * 255 + noise, clipped
+    response = image / 255.0
+    for c, channel_gain in enumerate(gain.astype(np.float32)):  # a channel at a time, as a broadcast over 3 is slow
+        response[:, :, c] *= channel_gain
+    response += bias
+    np.clip(response, 0.0, 1.0, out=response)
+    np.power(response, gamma, out=response)
+    response *= 255.0
+    response += noise
+    return np.clip(response, 0.0, 255.0, out=response).astype(np.float32, copy=False)

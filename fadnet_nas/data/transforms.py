@@ -34,6 +34,8 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
+_MEAN = np.asarray(IMAGENET_MEAN, dtype=np.float32)
+_STD = np.asarray(IMAGENET_STD, dtype=np.float32)
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _RGB_TO_YIQ = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]], dtype=np.float32)
 _YIQ_TO_RGB = np.linalg.inv(_RGB_TO_YIQ).astype(np.float32)
@@ -49,10 +51,15 @@ def _randint(high_inclusive: int, generator: torch.Generator | None) -> int:
 
 def normalize_image(image: np.ndarray) -> torch.Tensor:
     """RGB ``(H, W, 3)`` in 0..255 -> ImageNet-normalised ``(3, H, W)`` float32 tensor."""
-    mean = np.asarray(IMAGENET_MEAN, dtype=np.float32)
-    std = np.asarray(IMAGENET_STD, dtype=np.float32)
-    normalised = (np.asarray(image, dtype=np.float32) / 255.0 - mean) / std
-    return torch.from_numpy(np.ascontiguousarray(normalised.transpose(2, 0, 1)))
+    image = np.asarray(image, dtype=np.float32)
+    if image.ndim != 3 or image.shape[2] != 3:  # what numpy's broadcast makes of it (one channel: three)
+        return torch.from_numpy(np.ascontiguousarray(((image / 255.0 - _MEAN) / _STD).transpose(2, 0, 1)))
+    out = np.empty((3, *image.shape[:2]), dtype=np.float32)
+    for c, plane in enumerate(out):  # (x / 255 - mean) / std, written straight into the CHW planes
+        np.divide(image[:, :, c], 255.0, out=plane)
+        plane -= _MEAN[c]
+        plane /= _STD[c]
+    return torch.from_numpy(out)
 
 
 def to_tensors(sample: StereoSample) -> dict[str, torch.Tensor | str]:
@@ -157,13 +164,18 @@ class ColorJitter:
         brightness, contrast, saturation, hue, gamma = params
         x = np.asarray(image, dtype=np.float32) * np.float32(brightness / 255.0)
         mean = float((x @ _LUMA).mean())
-        x = (x - mean) * np.float32(contrast) + np.float32(mean)
+        x -= mean  # (x - mean) * contrast + mean, in place
+        x *= np.float32(contrast)
+        x += np.float32(mean)
         # Saturation and hue are one linear map in YIQ: scale and rotate the (I, Q) chroma.
         angle = 2 * np.pi * hue
         c, s = np.cos(angle) * saturation, np.sin(angle) * saturation
         chroma = np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=np.float32)
         x = x @ (_YIQ_TO_RGB @ chroma @ _RGB_TO_YIQ).T.astype(np.float32)
-        return (np.clip(x, 0.0, 1.0) ** np.float32(gamma) * 255.0).astype(np.float32)
+        np.clip(x, 0.0, 1.0, out=x)  # clip(x, 0, 1) ** gamma * 255, in place
+        np.power(x, np.float32(gamma), out=x)
+        x *= 255.0
+        return x
 
     def __call__(
         self, left: np.ndarray, right: np.ndarray, generator: torch.Generator | None = None
