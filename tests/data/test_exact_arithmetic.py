@@ -66,7 +66,7 @@ def test_the_colour_jitter_is_the_written_out_expression_to_the_bit() -> None:
 
 
 @pytest.mark.parametrize("weak, repetitive", [(1.0, 1.0), (0.0, 2.0), (2.0, 0.0)])
-def test_textures_are_the_broadcast_expression_to_the_bit(weak: float, repetitive: float, monkeypatch) -> None:
+def test_textures_are_the_broadcast_expression_to_the_bit(weak: float, repetitive: float) -> None:
     """``mean + pattern * contrast`` a channel at a time and the clip in place give the broadcast's values, for the
     float32 noise patterns and the float64 stripes alike: the texture function is re-run with numpy's broadcast."""
     import fadnet_nas.data.textures as textures
