@@ -4,8 +4,8 @@
 //
 // oneDNN vectorises a convolution over its output channels (16 fp32 lanes with AVX-512), so a
 // layer with 1 or 8 outputs at full resolution leaves most of every vector empty. Here each
-// vector holds 16 neighbouring output pixels of one output channel instead: the input rows the
-// kernel window needs are copied once into a planar, zero-padded ring of rows (one per thread),
+// vector holds neighbouring output pixels (16 or 8, see LANES) of one output channel instead: the
+// input rows the kernel window needs are copied once into a planar, zero-padded ring of rows (one per thread),
 // and every (row, column, input channel) tap is one unaligned load and one multiply-add per
 // output channel. The input may be several tensors read as if concatenated along the channels
 // (the decoder's cat(upconv, upflow, skip) is never written out), each with any strides.
@@ -21,14 +21,24 @@
 
 namespace {
 
-typedef float v16 __attribute__((vector_size(64)));
-typedef float v16u __attribute__((vector_size(64), aligned(4)));
+// A vector is one register of the widest float SIMD the compiler targets: 16 lanes with AVX-512, else 8
+// (AVX2; elsewhere the compiler splits or emulates it). The register blocks below are sized per width:
+// AVX-512 has 32 vector registers, AVX2 16. AVX-512's blocks built for AVX2 (16-lane vectors, each two
+// registers) spilled their accumulators to the stack and ran 2-18x slower than oneDNN (benchmarks/README.md).
+#if defined(__AVX512F__)
+#define FADNET_LANES 16
+#else
+#define FADNET_LANES 8
+#endif
+typedef float vf __attribute__((vector_size(4 * FADNET_LANES)));
+typedef float vfu __attribute__((vector_size(4 * FADNET_LANES), aligned(4)));
+typedef int vi __attribute__((vector_size(4 * FADNET_LANES)));
 
-inline v16 load(const float* p) { return *(const v16u*)p; }
-inline v16 splat(float s) { return v16{} + s; }
+inline vf load(const float* p) { return *(const vfu*)p; }
+inline vf splat(float s) { return vf{} + s; }
 // act: 0 none, 1 relu, 2 leaky relu with `slope`
-inline v16 activate(v16 a, int act, float slope) {
-  if (act == 1) return a > 0 ? a : v16{};
+inline vf activate(vf a, int act, float slope) {
+  if (act == 1) return a > 0 ? a : vf{};
   if (act == 2) return a > 0 ? a : a * slope;
   return a;
 }
@@ -39,13 +49,13 @@ struct Piece {           // element (b, c, y, x) is data[b*sb + c*sc + y*sy + x*
   int32_t channels;
 };
 
-constexpr int LANES = 16;
+constexpr int LANES = FADNET_LANES;
 constexpr int BIG = 8;  // output channels per block (cout > 8 is split into blocks of 8 and a remainder)
 
 // Where the taps of one output row are: rows[dy] is the ring row of input row s*y + dy - pad;
 // within it, channel ci starts at ci * cs and tap dx of output column x is at x + col[dx].
 // Stride 1 keeps each channel as one zero-padded row (col[dx] = dx); stride 2 keeps its even and
-// odd padded columns as two half rows, so that 16 neighbouring outputs still read 16 neighbouring floats.
+// odd padded columns as two half rows, so that LANES neighbouring outputs still read LANES neighbouring floats.
 struct Taps {
   const float* rows[16];
   int64_t col[16];
@@ -53,19 +63,19 @@ struct Taps {
   int k, cin;
 };
 
-// One block of COB output channels over XT vectors of 16 pixels starting at output column x0. `w`
+// One block of COB output channels over XT vectors of LANES pixels starting at output column x0. `w`
 // is the block's packed weight: for every tap (dy, dx, ci) its COB output channels side by side.
 template <int COB, int XT>
 void block(const Taps& t, int x0, const float* w, const float* bias, int act, float slope, int64_t osc, int64_t osx,
            float* orow, int width) {
-  v16 acc[XT][COB];
+  vf acc[XT][COB];
   for (int co = 0; co < COB; ++co)
     for (int u = 0; u < XT; ++u) acc[u][co] = splat(bias ? bias[co] : 0.f);
   for (int dy = 0; dy < t.k; ++dy)
     for (int dx = 0; dx < t.k; ++dx) {
       const float* src = t.rows[dy] + t.col[dx] + x0;
       for (int ci = 0; ci < t.cin; ++ci, w += COB, src += t.cs) {
-        v16 v[XT];
+        vf v[XT];
         for (int u = 0; u < XT; ++u) v[u] = load(src + LANES * u);
         for (int co = 0; co < COB; ++co) {
           const float s = w[co];
@@ -78,9 +88,9 @@ void block(const Taps& t, int x0, const float* w, const float* bias, int act, fl
     const int n = std::min(LANES, width - base);
     if (n <= 0) break;
     for (int co = 0; co < COB; ++co) {
-      const v16 a = activate(acc[u][co], act, slope);
+      const vf a = activate(acc[u][co], act, slope);
       float* o = orow + co * osc + (int64_t)base * osx;
-      if (osx == 1 && n == LANES) *(v16u*)o = a;
+      if (osx == 1 && n == LANES) *(vfu*)o = a;
       else
         for (int l = 0; l < n; ++l) o[l * osx] = a[l];
     }
@@ -92,7 +102,7 @@ void block(const Taps& t, int x0, const float* w, const float* bias, int act, fl
 // `w` is (k, k, cin).
 template <int XT>
 void pair_block(const Taps& t, int x0, const float* w, float bias, int act, float slope, float* o0, float* o1, int width) {
-  v16 a0[XT], a1[XT];
+  vf a0[XT], a1[XT];
   for (int u = 0; u < XT; ++u) a0[u] = splat(bias), a1[u] = splat(bias);
   const int k = t.k, cin = t.cin;
   for (int j = 0; j <= k; ++j)
@@ -110,7 +120,7 @@ void pair_block(const Taps& t, int x0, const float* w, float bias, int act, floa
         for (int ci = 0; ci < cin; ++ci, src += t.cs) {
           const float s0 = w0[ci], s1 = w1[ci];
           for (int u = 0; u < XT; ++u) {
-            const v16 v = load(src + LANES * u);
+            const vf v = load(src + LANES * u);
             a0[u] += v * s0;
             a1[u] += v * s1;
           }
@@ -120,8 +130,8 @@ void pair_block(const Taps& t, int x0, const float* w, float bias, int act, floa
   for (int u = 0; u < XT; ++u) {
     const int base = x0 + LANES * u, n = std::min(LANES, width - base);
     if (n <= 0) break;
-    const v16 r0 = activate(a0[u], act, slope), r1 = activate(a1[u], act, slope);
-    if (n == LANES) *(v16u*)(o0 + base) = r0, *(v16u*)(o1 + base) = r1;
+    const vf r0 = activate(a0[u], act, slope), r1 = activate(a1[u], act, slope);
+    if (n == LANES) *(vfu*)(o0 + base) = r0, *(vfu*)(o1 + base) = r1;
     else
       for (int l = 0; l < n; ++l) o0[base + l] = r0[l], o1[base + l] = r1[l];
   }
@@ -158,8 +168,13 @@ void row_all(const Taps& t, const float* packed, const float* bias, int act, flo
 #define FADNET_BLOCK(C, X) \
   case C: for (int x0 = c0; x0 < c1; x0 += LANES * X) block<C, X>(t, x0, w, bb, act, slope, osc, osx, o, width); break;
       switch (bl.size[i]) {
+#if FADNET_LANES == 16  // COB x XT accumulators: at most 24 of the 32 registers
         FADNET_BLOCK(1, 6) FADNET_BLOCK(2, 6) FADNET_BLOCK(3, 6) FADNET_BLOCK(4, 4) FADNET_BLOCK(5, 4) FADNET_BLOCK(6, 3)
         FADNET_BLOCK(7, 3) FADNET_BLOCK(8, 3)
+#else  // at most 12 of the 16, the XT loads beside them
+        FADNET_BLOCK(1, 6) FADNET_BLOCK(2, 4) FADNET_BLOCK(3, 3) FADNET_BLOCK(4, 2) FADNET_BLOCK(5, 2) FADNET_BLOCK(6, 2)
+        FADNET_BLOCK(7, 1) FADNET_BLOCK(8, 1)
+#endif
         default: break;
       }
 #undef FADNET_BLOCK
@@ -180,9 +195,13 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
     }
     return;
   }
-  typedef int v16i __attribute__((vector_size(64)));
-  const v16i evens = {0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30};
-  const v16i odds = {1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31};
+#if FADNET_LANES == 16
+  const vi evens = {0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30};
+  const vi odds = {1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31};
+#else
+  const vi evens = {0, 2, 4, 6, 8, 10, 12, 14};
+  const vi odds = {1, 3, 5, 7, 9, 11, 13, 15};
+#endif
   int c0 = 0;
   for (int i = 0; i < npieces; ++i) {
     const Piece& p = pieces[i];
@@ -202,9 +221,9 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
         float* first = d + (pad & 1) * half + (pad >> 1);        // where column x = 0 goes
         float* second = d + ((pad + 1) & 1) * half + ((pad + 1) >> 1);  // where column x = 1 goes
         for (; x + 2 * LANES <= width; x += 2 * LANES) {
-          const v16 a = load(sc + x), bb = load(sc + x + LANES);
-          *(v16u*)(first + x / 2) = __builtin_shuffle(a, bb, evens);
-          *(v16u*)(second + x / 2) = __builtin_shuffle(a, bb, odds);
+          const vf a = load(sc + x), bb = load(sc + x + LANES);
+          *(vfu*)(first + x / 2) = __builtin_shuffle(a, bb, evens);
+          *(vfu*)(second + x / 2) = __builtin_shuffle(a, bb, odds);
         }
       }
       for (; x < width; ++x) {
@@ -231,13 +250,13 @@ float* new_ring(int slots, int cin, int64_t cs) {
 template <int COB, int XT>
 void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const float* w, int act, float slope,
                   int64_t osc, float* orow, int owidth) {
-  v16 even[XT][COB], odd[XT][COB];
+  vf even[XT][COB], odd[XT][COB];
   for (int co = 0; co < COB; ++co)
-    for (int u = 0; u < XT; ++u) even[u][co] = v16{}, odd[u][co] = v16{};
+    for (int u = 0; u < XT; ++u) even[u][co] = vf{}, odd[u][co] = vf{};
   for (int r = 0; r < 2; ++r) {
     const float* src = rows[r] + 1 + i0;  // the ring rows are padded by one column
     for (int ci = 0; ci < cin; ++ci, src += cs, w += 4 * COB) {
-      v16 left[XT], mid[XT], right[XT];
+      vf left[XT], mid[XT], right[XT];
       for (int u = 0; u < XT; ++u)
         left[u] = load(src + LANES * u - 1), mid[u] = load(src + LANES * u), right[u] = load(src + LANES * u + 1);
       for (int co = 0; co < COB; ++co) {
@@ -251,24 +270,28 @@ void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const f
       }
     }
   }
-  typedef int v16i __attribute__((vector_size(64)));
-  const v16i lo = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
-  const v16i hi = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+#if FADNET_LANES == 16
+  const vi lo = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
+  const vi hi = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+#else
+  const vi lo = {0, 8, 1, 9, 2, 10, 3, 11};
+  const vi hi = {4, 12, 5, 13, 6, 14, 7, 15};
+#endif
   for (int u = 0; u < XT; ++u) {
     const int base = 2 * (i0 + LANES * u), n = std::min(2 * LANES, owidth - base);
     if (n <= 0) break;
     for (int co = 0; co < COB; ++co) {
-      const v16 a = activate(__builtin_shuffle(even[u][co], odd[u][co], lo), act, slope);
-      const v16 b = activate(__builtin_shuffle(even[u][co], odd[u][co], hi), act, slope);
+      const vf a = activate(__builtin_shuffle(even[u][co], odd[u][co], lo), act, slope);
+      const vf b = activate(__builtin_shuffle(even[u][co], odd[u][co], hi), act, slope);
       float* o = orow + co * osc + base;
-      if (n == 2 * LANES) *(v16u*)o = a, *(v16u*)(o + LANES) = b;
+      if (n == 2 * LANES) *(vfu*)o = a, *(vfu*)(o + LANES) = b;
       else
         for (int l = 0; l < n; ++l) o[l] = l < LANES ? a[l] : b[l - LANES];
     }
   }
 }
 
-// Output-channel blocks of the transposed convolution: 4 channels each (two 16-column vectors a block) and the remainder.
+// Output-channel blocks of the transposed convolution: 4 channels each and the remainder.
 Blocking deconv_blocking(int cout) {
   Blocking b{};
   int co = 0;
@@ -338,7 +361,11 @@ int fadnet_thin_deconv(const Piece* pieces, int npieces, int batch, int height, 
           switch (bl.size[i]) {
 #define FADNET_DECONV(C, X) \
   case C: for (int i0 = c0; i0 < c1; i0 += LANES * X) deconv_block<C, X>(rows, cin, cs, i0, w, act, slope, osc, o, ow); break;
+#if FADNET_LANES == 16  // 2 x COB x XT accumulators and 3 x XT loads: at most 22 of the 32 registers
             FADNET_DECONV(1, 4) FADNET_DECONV(2, 3) FADNET_DECONV(3, 2) FADNET_DECONV(4, 2)
+#else  // at most 14 of the 16
+            FADNET_DECONV(1, 2) FADNET_DECONV(2, 2) FADNET_DECONV(3, 1) FADNET_DECONV(4, 1)
+#endif
 #undef FADNET_DECONV
             default: break;
           }

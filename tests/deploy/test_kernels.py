@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import platform
 import subprocess
 import sys
 import textwrap
@@ -53,6 +54,37 @@ def test_thin_conv_matches_conv2d_on_concatenated_pieces(stride, k):
         assert out.shape == expected.shape
         assert out.is_contiguous() if planar else out.is_contiguous(memory_format=torch.channels_last)
         assert _relative(out, expected) < 1e-5, (cout, height, width, planar, activation)
+
+
+@needs_kernel
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="the vector widths are x86's")
+def test_the_eight_lane_build_computes_what_torch_computes(monkeypatch, tmp_path):
+    """The build for CPUs without AVX-512 (8-lane vectors, its own register blocks), on any x86 CPU: -mno-avx512f
+    makes that build where the native one is AVX-512's (whose blocks the tests above check there)."""
+    import ctypes
+
+    library = tmp_path / "thin_conv_8.so"
+    subprocess.run([kernels._required_compiler(), *kernels.FLAGS, "-mno-avx512f", str(kernels.SOURCE), "-o", str(library)],
+                   check=True, capture_output=True, timeout=300)
+    lib = ctypes.CDLL(str(library))
+    for name, (result, arguments) in kernels.signatures(kernels.SOURCE.read_text()).items():
+        getattr(lib, name).restype, getattr(lib, name).argtypes = result, arguments
+    monkeypatch.setattr(kernels, "_TRIED", True)
+    monkeypatch.setattr(kernels, "_LIBRARY", lib)
+    generator = torch.Generator().manual_seed(8)
+    for (stride, k), cout in itertools.product([(1, 1), (1, 3), (2, 3), (2, 7)], (1, 2, 3, 4, 5, 6, 7, 8, 11, 16)):
+        pieces = _pieces(2, 7, 203, generator)  # wider than a column chunk (12 vectors)
+        x = torch.cat(pieces, 1)
+        weight, bias = torch.randn(cout, x.shape[1], k, k, generator=generator), torch.randn(cout, generator=generator)
+        expected = F.leaky_relu(F.conv2d(x, weight, bias, stride, k // 2), 0.1)
+        for planar in (False, True):
+            out = kernels.ThinConv(weight, bias, "leaky_relu", planar=planar, stride=stride)(*pieces)
+            assert _relative(out, expected) < 1e-5, (stride, k, cout, planar)
+    for cout in (1, 2, 3, 4, 5, 7, 8, 11, 16):
+        deconv = nn.ConvTranspose2d(6, cout, 4, 2, 1, bias=False)
+        x = torch.randn(2, 6, 5, 101, generator=generator)
+        with torch.no_grad():
+            assert _relative(kernels.ThinDeconv(deconv, "leaky_relu")(x), F.leaky_relu(deconv(x), 0.1)) < 1e-5, cout
 
 
 @needs_kernel
