@@ -11,7 +11,8 @@ For each variant, in one process and timed alternately in a rotating order (medi
   (:mod:`fadnet_nas.deploy.runtime`).
 
 Reported: median ms, speed-up over the released code, GMAC/s (fvcore MACs / time), that as a
-fraction of this run's fp32 and bf16 matmul peaks (2048^3 GEMMs timed here; a MAC is 2 FLOPs),
+fraction of this run's fp32 and bf16 matmul peaks (2048^3 GEMMs timed here, bf16's where a bf16 runtime is
+timed; a MAC is 2 FLOPs),
 and each output's largest difference from the released output relative to its largest magnitude.
 The glibc allocator setting of the backends (:func:`fadnet_nas.deploy.tune_cpu_allocator`) is made
 before anything is timed, so the released code runs with it too.
@@ -59,15 +60,22 @@ def load_released(folder: Path):
     return FADNet
 
 
-def matmul_peak_flops(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
+def matmul_peak_flops(dtype: torch.dtype, n: int = 2048, repeats: int = 10, budget_s: float = 10.0) -> float:
+    """FLOP/s of an n^3 GEMM in ``dtype``: the median of ``repeats`` after 3 warm-ups, fewer of each once ``budget_s``
+    is spent (a CPU without bf16 arithmetic runs bf16 GEMMs on one thread at a few GFLOP/s: 30 s or more each)."""
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    started = time.perf_counter()
     for _ in range(3):
         a @ b
+        if time.perf_counter() - started > budget_s / 2:
+            break
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - start)
+        if time.perf_counter() - started > budget_s:
+            break
     return 2 * n**3 / statistics.median(times)
 
 
@@ -88,9 +96,12 @@ def main() -> None:
     torch.manual_seed(0)
     released_cls = load_released(args.released) if args.released else None
     runtimes = [Runtime(*label.split("/")) for label in args.backends.split(",")]
-    peaks = {"fp32": matmul_peak_flops(torch.float32), "bf16": matmul_peak_flops(torch.bfloat16)}
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_description()}; "
-          f"matmul 2048^3: fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s", flush=True)
+    # the bf16 peak only where a bf16 runtime is timed (without bf16 arithmetic it takes a minute to measure)
+    peaks = {"fp32": matmul_peak_flops(torch.float32)}
+    if any(runtime.precision == "bf16" for runtime in runtimes):
+        peaks["bf16"] = matmul_peak_flops(torch.bfloat16)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_description()}; matmul 2048^3: "
+          + ", ".join(f"{k} {v / 1e9:.0f} GFLOP/s" for k, v in peaks.items()), flush=True)
     results = {"torch": torch.__version__, "threads": torch.get_num_threads(), "cpu": cpu_description(),
                "height": args.height, "width": args.width, "repeats": args.repeats,
                "peak_gflops": {k: v / 1e9 for k, v in peaks.items()}, "variants": {}}
@@ -133,13 +144,15 @@ def main() -> None:
             ms = statistics.median(values)
             gmacs = macs / 1e9 / (ms / 1e3)
             row = {"median_ms": ms, "times_ms": values, "gmacs_per_s": gmacs,
-                   "fraction_fp32_peak": 2 * gmacs * 1e9 / peaks["fp32"], "fraction_bf16_peak": 2 * gmacs * 1e9 / peaks["bf16"],
+                   "fraction_fp32_peak": 2 * gmacs * 1e9 / peaks["fp32"],
+                   "fraction_bf16_peak": 2 * gmacs * 1e9 / peaks["bf16"] if "bf16" in peaks else None,
                    "max_rel_diff": (outputs[label] - reference).abs().max().item() / scale,
                    "speedup_vs_released": base_ms / ms if base_ms else None}
             rows[label] = row
             speedup = f"{row['speedup_vs_released']:10.2f}x" if base_ms else f"{'-':>11}"
+            bf16_share = f"{100 * row['fraction_bf16_peak']:6.1f}%" if "bf16" in peaks else f"{'-':>7}"
             print(f"{name:9} {label:17} {ms:8.1f} {speedup} {gmacs:7.1f} {100 * row['fraction_fp32_peak']:6.1f}% "
-                  f"{100 * row['fraction_bf16_peak']:6.1f}% {row['max_rel_diff']:9.1e}", flush=True)
+                  f"{bf16_share} {row['max_rel_diff']:9.1e}", flush=True)
         results["variants"][name] = {"gmacs": macs / 1e9, "runtimes": rows}
         del runners, outputs
     print("max|diff|: largest difference from the released output (or the first runtime's), relative to its largest "
