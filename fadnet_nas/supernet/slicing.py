@@ -289,14 +289,22 @@ class Supernet(FADNet):
 
     def subnet_leaves(self, encoder_ratio: int, decoder_ratio: int) -> dict[str, Tensor]:
         """Subnet (E, D)'s parameter slices as leaves of their own: detached from the supernet's parameters (views
-        of them, or copies where a cut concatenates segments), each requiring grad as its parameter does.
+        of them where a cut is dense, else copies), each requiring grad as its parameter does.
 
         A forward with ``leaves=`` these and its backward write only these tensors' ``.grad``, never the
         supernet's, so several subnets can run forward and backward at once (in threads); afterwards
         :meth:`add_leaf_gradients` adds each subnet's gradients into the supernet's ``.grad``, in a fixed order.
+        Each leaf is dense in its parameter's layout (a copy where the cut is strided or concatenated): a convolution
+        would otherwise copy a strided weight into that layout in its forward and again in its backward, and
+        autograd its gradient once more into the leaf's strides; the values, and so every result, are the same.
         """
         plan = self._plan((encoder_ratio, decoder_ratio))
-        return {name: plan[name].take(p).detach().requires_grad_(p.requires_grad) for name, p in self.named_parameters()}
+        leaves = {}
+        for name, p in self.named_parameters():
+            layout = torch.channels_last if p.dim() == 4 and p.is_contiguous(memory_format=torch.channels_last) \
+                and not p.is_contiguous() else torch.contiguous_format
+            leaves[name] = plan[name].take(p).detach().contiguous(memory_format=layout).requires_grad_(p.requires_grad)
+        return leaves
 
     def add_leaf_gradients(self, encoder_ratio: int, decoder_ratio: int, leaves: dict[str, Tensor]) -> None:
         """Add the ``.grad`` of subnet (E, D)'s :meth:`subnet_leaves` into the supernet's ``.grad`` (made, zeros, where
