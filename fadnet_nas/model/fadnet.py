@@ -131,7 +131,8 @@ class FADNet(nn.Module):
         fmt = self.memory_format
         pieces = (left, right, warped, in_layout(disparity, fmt), in_layout(error, fmt))
         # an inference layer that reads the pieces as one input without making it (deploy.kernels.ThinConv)
-        refined = self.dispnetres(pieces if getattr(self.dispnetres.conv1, "reads_pieces", False) else torch.cat(pieces, 1), initial)
+        refined = self.dispnetres(pieces if getattr(self.dispnetres.conv1, "reads_pieces", False) else torch.cat(pieces, 1), initial,
+                                  image=left)
         if self.training:
             if return_correlation:
                 return tuple(initial), tuple(refined), correlation

@@ -195,9 +195,14 @@ class RBNetS(Decoder):
         _add_encoder(self, spec, encoder_layout(1, 6), 3 * spec.input_channels + 2)
         self._add_decoder(spec, spec.input_channels, "pred_res")
 
-    def forward(self, inputs: Tensor | tuple[Tensor, ...], base: list[Tensor]) -> list[Tensor]:
-        """``inputs``: cat(left, right, warped right, disparity, error), or those five for a ``conv1`` that reads pieces."""
-        skips = [inputs[0] if isinstance(inputs, tuple) else inputs[:, : self.image_channels]]
+    def forward(self, inputs: Tensor | tuple[Tensor, ...], base: list[Tensor], image: Tensor | None = None) -> list[Tensor]:
+        """``inputs``: cat(left, right, warped right, disparity, error), or those five for a ``conv1`` that reads pieces;
+        ``image``: the left view itself, the full-resolution skip, where ``inputs`` is the concatenation (else its
+        first channels are: the same values, but a slice whose backward writes a zero gradient of all its channels,
+        then adds it to conv1's, only for the left view's part to be dropped)."""
+        if image is None:
+            image = inputs[0] if isinstance(inputs, tuple) else inputs[:, : self.image_channels]
+        skips = [image]
         x = inputs
         for name in self.block_names:
             x = getattr(self, name)(*x) if isinstance(x, tuple) else getattr(self, name)(x)
