@@ -50,6 +50,19 @@ struct Piece {           // element (b, c, y, x) is data[b*sb + c*sc + y*sy + x*
 };
 
 constexpr int LANES = FADNET_LANES;
+// Shuffle indices into the concatenation (a, b) of two vectors: the even and the odd elements (a stride-2 row
+// split into its column phases), and a's and b's elements interleaved, first and second half (the phases joined).
+#if FADNET_LANES == 16
+const vi EVENS = {0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30};
+const vi ODDS = {1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31};
+const vi INTERLEAVE_LO = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
+const vi INTERLEAVE_HI = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
+#else
+const vi EVENS = {0, 2, 4, 6, 8, 10, 12, 14};
+const vi ODDS = {1, 3, 5, 7, 9, 11, 13, 15};
+const vi INTERLEAVE_LO = {0, 8, 1, 9, 2, 10, 3, 11};
+const vi INTERLEAVE_HI = {4, 12, 5, 13, 6, 14, 7, 15};
+#endif
 constexpr int BIG = 8;  // output channels per block (cout > 8 is split into blocks of 8 and a remainder)
 
 // Where the taps of one output row are: rows[dy] is the ring row of input row s*y + dy - pad;
@@ -195,13 +208,6 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
     }
     return;
   }
-#if FADNET_LANES == 16
-  const vi evens = {0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30};
-  const vi odds = {1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31};
-#else
-  const vi evens = {0, 2, 4, 6, 8, 10, 12, 14};
-  const vi odds = {1, 3, 5, 7, 9, 11, 13, 15};
-#endif
   int c0 = 0;
   for (int i = 0; i < npieces; ++i) {
     const Piece& p = pieces[i];
@@ -222,8 +228,8 @@ void fill_row(const Piece* pieces, int npieces, int b, int y, int height, int wi
         float* second = d + ((pad + 1) & 1) * half + ((pad + 1) >> 1);  // where column x = 1 goes
         for (; x + 2 * LANES <= width; x += 2 * LANES) {
           const vf a = load(sc + x), bb = load(sc + x + LANES);
-          *(vfu*)(first + x / 2) = __builtin_shuffle(a, bb, evens);
-          *(vfu*)(second + x / 2) = __builtin_shuffle(a, bb, odds);
+          *(vfu*)(first + x / 2) = __builtin_shuffle(a, bb, EVENS);
+          *(vfu*)(second + x / 2) = __builtin_shuffle(a, bb, ODDS);
         }
       }
       for (; x < width; ++x) {
@@ -270,19 +276,12 @@ void deconv_block(const float* const* rows, int cin, int64_t cs, int i0, const f
       }
     }
   }
-#if FADNET_LANES == 16
-  const vi lo = {0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23};
-  const vi hi = {8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31};
-#else
-  const vi lo = {0, 8, 1, 9, 2, 10, 3, 11};
-  const vi hi = {4, 12, 5, 13, 6, 14, 7, 15};
-#endif
   for (int u = 0; u < XT; ++u) {
     const int base = 2 * (i0 + LANES * u), n = std::min(2 * LANES, owidth - base);
     if (n <= 0) break;
     for (int co = 0; co < COB; ++co) {
-      const vf a = activate(__builtin_shuffle(even[u][co], odd[u][co], lo), act, slope);
-      const vf b = activate(__builtin_shuffle(even[u][co], odd[u][co], hi), act, slope);
+      const vf a = activate(__builtin_shuffle(even[u][co], odd[u][co], INTERLEAVE_LO), act, slope);
+      const vf b = activate(__builtin_shuffle(even[u][co], odd[u][co], INTERLEAVE_HI), act, slope);
       float* o = orow + co * osc + base;
       if (n == 2 * LANES) *(vfu*)o = a, *(vfu*)(o + LANES) = b;
       else
