@@ -95,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(loading such a file can run code); only for files whose source you trust")
     p.add_argument("--seed", type=cli.seed, default=0, help="seed of data order, augmentation and initial weights")
     p.add_argument("--workers", type=WORKERS, default=0, help="DataLoader worker processes (0: load in the training process)")
+    p.add_argument("--batch-helpers", type=cli.nonneg_int, default=None,
+                   help="with --workers 0: processes that make each batch's samples together with the training process "
+                        "when the step needs them (the same batches to the bit); default: one fewer than the intra-op "
+                        "threads (torch.get_num_threads()), at most the batch size; 0: none")
     p.add_argument("--val-samples", type=cli.nonneg_int, default=50, help="validation pairs scored after every epoch (0 = none)")
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
@@ -144,6 +148,9 @@ def _stop_on_sigint(current: list[Trainer | None], rank: int) -> Callable[..., o
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _check_init(args)
+    if args.batch_helpers and args.workers:  # before anything is written
+        raise UsageError(f"--batch-helpers: {args.batch_helpers} helpers need --workers 0 (DataLoader workers make the "
+                         "batches ahead instead)")
     front = load_front(args.front) if args.front is not None else None
     spec = front.variants[0].spec if front else resolve_spec(args.spec)
     synthetic_only = all(dataset_entry(s.name).preset is not None for s in parse_data_spec(args.data))
@@ -189,7 +196,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         val_samples=args.val_samples or None, independent_jitter=args.independent_jitter, rank=rank,
         world_size=world_size, progress=not args.no_progress, data_name=parse_data_spec(args.data)[0].name,
         init=Path(args.init) if args.init else None, trust_checkpoint=args.trust_checkpoint,
-        train_backend=args.train_backend,
+        train_backend=args.train_backend, batch_helpers=args.batch_helpers,
     )
     report = cli.Reporter(args.json)
     say = report.say if rank == 0 else (lambda text="": None)

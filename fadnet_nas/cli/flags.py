@@ -19,6 +19,7 @@ from ..errors import FadnetError
 FLAGS: dict[str, str] = {
     "accuracy": "--accuracy",
     "backend": "--backend",
+    "batch helpers": "--batch-helpers",
     "calibration pairs": "--calibration",
     "data": "--data",
     "device": "--device",

@@ -76,6 +76,9 @@ class SupernetTrainer(Trainer):
     #: trains eagerly whatever the backend: each step runs the forward at several subnets' ratios, and each
     #: covered pair would be a compile
     compiles = False
+    #: no batch helper processes unless asked for: the sandwich step makes its next batch in a thread that waits
+    #: for the other subnet group (:meth:`Trainer.prefetch_batch`), and a helper would take a core from that group
+    helps_batches = False
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None, base: Spec,
                  pairs: list[Pair], sandwich: Sandwich, input_scaling: float = 0.0, calibration: int = 4) -> None:

@@ -3,6 +3,7 @@
 - :mod:`.losses`         — the FADNet++ multi-scale loss on both networks' seven outputs;
 - :mod:`.schedule`       — the four rounds (loss weights, length, learning rate) as a YAML-able object;
 - :mod:`.batches`        — the samples and augmentation of every step, as functions of its position;
+- :mod:`.helpers`        — helper processes that make each batch together with the training process;
 - :mod:`.state`          — what a run records of its init file, random state and weights (checksum);
 - :mod:`.config`         — a run's settings (:class:`TrainConfig`), the layout and optimizer they imply;
 - :mod:`.trainer`        — the loop: rounds, epochs, steps, stop and exact resume, DDP, NaN guard, moving average;

@@ -65,10 +65,11 @@ def collate_batch(items: list[dict]) -> dict:
     return batch
 
 
-def epoch_loader(data: Dataset, config: TrainConfig, round_index: int, epoch: int, steps: int, first_step: int,
-                 pin_memory: bool = False) -> DataLoader:
-    """The batches of ``config.rank`` for steps ``first_step`` to ``steps`` of (round, epoch) of a run on ``data``:
-    each rank's share of every global batch, cropped and jittered as ``config`` says."""
+def epoch_samples(data: Dataset, config: TrainConfig, round_index: int, epoch: int, steps: int,
+                  first_step: int) -> PositionedSamples:
+    """The samples of ``config.rank`` for steps ``first_step`` to ``steps`` of (round, epoch) of a run on ``data``,
+    in order, ``config.batch_size`` to a step: each rank's share of every global batch, cropped and jittered as
+    ``config`` says."""
     global_batch = config.batch_size * config.world_size
     indices = step_indices(len(data), global_batch, steps, config.seed, round_index, epoch)
     items = []
@@ -79,5 +80,11 @@ def epoch_loader(data: Dataset, config: TrainConfig, round_index: int, epoch: in
                                ColorJitter(independent=config.independent_jitter) if config.jitter else None)
     # a curriculum (synthetic presets with stages) gives each round its own samples
     base = data.for_round(round_index) if hasattr(data, "for_round") else data
-    return DataLoader(PositionedSamples(base, transform, items), batch_size=config.batch_size,
+    return PositionedSamples(base, transform, items)
+
+
+def epoch_loader(data: Dataset, config: TrainConfig, round_index: int, epoch: int, steps: int, first_step: int,
+                 pin_memory: bool = False) -> DataLoader:
+    """The batches of :func:`epoch_samples`, through a DataLoader with ``config.workers`` worker processes."""
+    return DataLoader(epoch_samples(data, config, round_index, epoch, steps, first_step), batch_size=config.batch_size,
                       num_workers=config.workers, collate_fn=collate_batch, pin_memory=pin_memory)

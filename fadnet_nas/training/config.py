@@ -55,6 +55,10 @@ class TrainConfig:
     #: a supernet's sandwich step on the CPU runs its subnets at once, in Python threads that share the intra-op
     #: threads (:meth:`~fadnet_nas.supernet.training.SupernetTrainer.thread_groups`); False: one after another
     parallel_subnets: bool = True
+    #: with ``workers=0``, helper processes that make each batch's samples together with the training process when
+    #: the step needs it (:mod:`~fadnet_nas.training.helpers`; the same batches to the bit); None: one fewer than the
+    #: step's intra-op threads (a supernet: none, its idle sandwich thread makes the next batch); 0: none
+    batch_helpers: int | None = None
 
 
 TRAIN_BACKENDS = ("eager", "compiled")

@@ -23,7 +23,7 @@ import math
 import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,13 +32,14 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ..errors import FadnetError, TrainingError
+from ..errors import FadnetError, TrainingError, UsageError
 from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..files import remove_stale_temps
 from ..model import build_model
 from .average import WeightAverage
-from .batches import epoch_loader
+from .batches import collate_batch, epoch_samples
 from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
+from .helpers import BatchHelpers, default_helper_count
 from .losses import fadnet_loss, matching_loss
 from .metrics_log import MetricsLog, RoundSummary, round_summary
 from .run_checkpoint import RUN_FILES, Position, last_good, read_last, restore_last, run_summary, save_last, weights_finite, write_final
@@ -113,6 +114,8 @@ class Trainer:
     #: whether the compiled backend compiles :attr:`forward_model` (a subclass whose step calls it with other
     #: arguments each time, as a supernet's subnets, trains eagerly)
     compiles = True
+    #: whether ``config.batch_helpers=None`` gives the run batch helper processes (see :func:`default_helper_count`)
+    helps_batches = True
 
     def __init__(self, config: TrainConfig, train_data: Dataset, val_data: Dataset | None) -> None:
         self.config = config
@@ -166,6 +169,17 @@ class Trainer:
         self.updating = False
         #: the current epoch's batches while its steps run (see :meth:`prefetch_batch`)
         self._batches: _Lookahead | None = None
+        helpers = config.batch_helpers
+        if helpers is not None and (isinstance(helpers, bool) or not isinstance(helpers, int) or helpers < 0):
+            raise UsageError(f"{helpers!r} is not a count of processes (0 or more)", field="batch helpers")
+        if helpers and config.workers:
+            raise UsageError(f"{helpers} helpers need workers=0 (DataLoader workers make the batches ahead instead)",
+                             field="batch helpers")
+        if helpers is None:
+            helpers = default_helper_count(config.batch_size, config.workers) if self.helps_batches else 0
+        #: how many batch helper processes the run's epochs use (started with the first epoch, ended with :meth:`run`)
+        self.batch_helpers = helpers
+        self._helpers: BatchHelpers | None = None
 
     @property
     def final_network(self) -> torch.nn.Module:
@@ -273,6 +287,10 @@ class Trainer:
             if not self.updating:  # never save weights whose step the position does not count yet
                 self.save()
             raise
+        finally:
+            if self._helpers is not None:
+                self._helpers.close()
+                self._helpers = None
         return self.metrics.summaries
 
     def _run_round(self, on_epoch_end: Callable[[Trainer], None] | None) -> None:
@@ -373,10 +391,16 @@ class Trainer:
             p.epoch = 0
 
     # one step ------------------------------------------------------------------------------
-    def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> DataLoader:
+    def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> Iterable[dict]:
         """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
-        return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
-                            pin_memory=self.device.type == "cuda")
+        cfg = self.config
+        samples = epoch_samples(self.train_data, cfg, round_index, epoch, steps, first_step)
+        if self.batch_helpers:
+            if self._helpers is None:
+                self._helpers = BatchHelpers(self.batch_helpers)
+            return self._helpers.batches(samples, cfg.batch_size)
+        return DataLoader(samples, batch_size=cfg.batch_size, num_workers=cfg.workers, collate_fn=collate_batch,
+                          pin_memory=self.device.type == "cuda")
 
     def _on_device(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """A batch's left and right views, ground-truth disparity and validity mask, on the run's device."""
