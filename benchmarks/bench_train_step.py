@@ -5,7 +5,7 @@ the fly), forward, loss, backward, the optimizer, the weights' moving average. E
 in a fresh process per source tree (``--tree``, default this checkout), the trees alternating in
 rotating order for ``--rounds`` rounds, so that the machine's drift falls on all alike; each
 process times ``--steps`` steps after ``--warmup`` untimed ones, of the synthetic schedule's first
-round, on the same data and seed, with the process settings the tree's commands start with
+round (``--round``: another), on the same data and seed, with the process settings the tree's commands start with
 (``fadnet_nas.cli.runner.prepare_process``, where it has it). Reports the median per tree, its ratio
 to the first tree, and the share of the CPU's fp32 peak that the step's FLOPs (fvcore, forward x 3) reach.
 
@@ -17,6 +17,10 @@ A tree may carry TrainConfig fields of its own after an ``@``, as JSON (merged o
 ``"threads"``, its process's intra-op threads instead of ``--threads``:
 
     python benchmarks/bench_train_step.py --tree . --tree '.@{"threads": 1, "workers": 1}' --workloads train
+
+and ``"env"``, environment variables of its process (the OpenMP runtime's, which are read when torch loads):
+
+    python benchmarks/bench_train_step.py --tree . --tree '.@{"env": {"OMP_WAIT_POLICY": "PASSIVE"}}' --workloads train
 
 Only a quiet machine gives ratios worth reporting: on two cores shared with other work, OpenMP's
 barriers make a two-thread step up to 6x slower, far more than the work it has lost.
@@ -37,7 +41,7 @@ HERE = Path(__file__).resolve().parent
 WORKLOADS = ("train", "sandwich")
 
 
-def _child(workload: str, steps: int, warmup: int, threads: int, options: str) -> dict:
+def _child(workload: str, steps: int, warmup: int, threads: int, options: str, round_number: int = 1) -> dict:
     """Run in the timed process: build the workload's trainer from the imported tree and time its steps."""
     import torch
 
@@ -79,6 +83,7 @@ def _child(workload: str, steps: int, warmup: int, threads: int, options: str) -
         config = TrainConfig(spec=spec, schedule=settings.resolved_schedule(), out_dir=None, batch_size=settings.batch_size,
                              crop_size=settings.crop, seed=settings.seed, progress=False, report=False, curve_every=0, **extra)
         trainer = SupernetTrainer(config, train, None, settings.base, list(settings.pairs), settings.sandwich)
+    trainer.position.round = round_number - 1  # that round's batches (its curriculum stage) and loss weights
     starts: list[float] = []
     step_function = trainer._train_step
 
@@ -117,20 +122,22 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=3, help="untimed steps first (compilation, allocator)")
     p.add_argument("--rounds", type=int, default=3, help="processes per tree and workload, alternating")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--round", type=int, default=1, help="the schedule's round whose steps are timed (its data and loss)")
     p.add_argument("--options", default="", help="JSON of TrainConfig fields for every tree that has them")
     p.add_argument("--peak-gflops", type=float, default=None, help="the CPU's fp32 peak, for the share column")
     p.add_argument("--results", default="benchmarks/results/train_step.json")
-    p.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
+    p.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
-        workload, steps, warmup, threads, options = args.child
-        print(json.dumps(_child(workload, int(steps), int(warmup), int(threads), options)))
+        workload, steps, warmup, threads, options, round_number = args.child
+        print(json.dumps(_child(workload, int(steps), int(warmup), int(threads), options, int(round_number))))
         return
     sys.path.insert(0, str(HERE))
     from _report import cpu_description, write_json
 
     trees = args.tree or [str(HERE.parent)]
-    results: dict = {"cpu": cpu_description(), "threads": args.threads, "steps": args.steps, "options": args.options, "trees": trees,
+    results: dict = {"cpu": cpu_description(), "threads": args.threads, "steps": args.steps, "round": args.round,
+                     "options": args.options, "trees": trees,
                      "workloads": {}}
     for workload in args.workloads.split(","):
         times: dict[str, list[float]] = {t: [] for t in trees}
@@ -140,10 +147,12 @@ def main() -> None:
             for tree in order:
                 folder, _, own = tree.partition("@")
                 folder = str(Path(folder).resolve())
-                options = json.dumps({**json.loads(args.options or "{}"), **json.loads(own or "{}")})
-                env = {**os.environ, "PYTHONPATH": folder + os.pathsep + os.environ.get("PYTHONPATH", "")}
+                fields = {**json.loads(args.options or "{}"), **json.loads(own or "{}")}
+                variables = {key: str(value) for key, value in fields.pop("env", {}).items()}
+                options = json.dumps(fields)
+                env = {**os.environ, **variables, "PYTHONPATH": folder + os.pathsep + os.environ.get("PYTHONPATH", "")}
                 out = subprocess.run([sys.executable, __file__, "--child", workload, str(args.steps), str(args.warmup),
-                                      str(args.threads), options], env=env, cwd=folder, capture_output=True, text=True)
+                                      str(args.threads), options, str(args.round)], env=env, cwd=folder, capture_output=True, text=True)
                 if out.returncode:
                     raise SystemExit(f"{tree}: {workload} failed:\n{out.stderr[-2000:]}")
                 child = json.loads(out.stdout.strip().splitlines()[-1])
