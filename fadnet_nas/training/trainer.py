@@ -121,6 +121,20 @@ class Trainer:
         self.config = config
         self.device = torch.device(config.device)
         self.train_data, self.val_data = train_data, val_data
+        helpers = config.batch_helpers
+        if helpers is not None and (isinstance(helpers, bool) or not isinstance(helpers, int) or helpers < 0):
+            raise UsageError(f"{helpers!r} is not a count of processes (0 or more)", field="batch helpers")
+        if helpers and config.workers:
+            raise UsageError(f"{helpers} helpers need workers=0 (DataLoader workers make the batches ahead instead)",
+                             field="batch helpers")
+        if helpers is None:
+            helpers = default_helper_count(config.batch_size, config.workers) if self.helps_batches else 0
+        #: how many batch helper processes the run's epochs use (ended with :meth:`run`)
+        self.batch_helpers = helpers
+        # forked now, before the network, its optimizer and average exist: a child forked later keeps the old pages of
+        # every tensor the training then writes (copy-on-write); training FADNet-M, a helper forked after them held
+        # 254 MB of its own, one forked here 62 MB
+        self._helpers: BatchHelpers | None = BatchHelpers(helpers) if helpers else None
         # the initial weights are a function of the seed alone, whatever ran before in the process
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)
@@ -169,17 +183,6 @@ class Trainer:
         self.updating = False
         #: the current epoch's batches while its steps run (see :meth:`prefetch_batch`)
         self._batches: _Lookahead | None = None
-        helpers = config.batch_helpers
-        if helpers is not None and (isinstance(helpers, bool) or not isinstance(helpers, int) or helpers < 0):
-            raise UsageError(f"{helpers!r} is not a count of processes (0 or more)", field="batch helpers")
-        if helpers and config.workers:
-            raise UsageError(f"{helpers} helpers need workers=0 (DataLoader workers make the batches ahead instead)",
-                             field="batch helpers")
-        if helpers is None:
-            helpers = default_helper_count(config.batch_size, config.workers) if self.helps_batches else 0
-        #: how many batch helper processes the run's epochs use (started with the first epoch, ended with :meth:`run`)
-        self.batch_helpers = helpers
-        self._helpers: BatchHelpers | None = None
 
     @property
     def final_network(self) -> torch.nn.Module:

@@ -142,6 +142,8 @@ def test_a_run_with_helpers_learns_what_a_run_without_them_learns():
     for count in (0, 2):
         trainer = Trainer(_config(batch_helpers=count, val_samples=None), data, None)
         assert trainer.batch_helpers == count
+        # started before the network exists, so that they do not keep copies of the pages the training writes
+        assert (trainer._helpers is not None and trainer._helpers.count) == (count or False)
         trainer.run()
         assert trainer._helpers is None  # ended with the run
         weights.append(trainer.network.state_dict())
