@@ -138,8 +138,8 @@ class BatchHelpers:
 
     def _gone(self, process: Any) -> TrainingError:
         process.join(timeout=1.0)
-        return TrainingError(f"a batch helper process ended unexpectedly (exit status {process.exitcode}); "
-                             "train with batch_helpers=0 (--batch-helpers 0) to make batches in the training process")
+        return TrainingError(f"a helper process ended unexpectedly (exit status {process.exitcode}); 0 of them "
+                             "makes the batches in the training process", field="batch helpers")
 
     def start_epoch(self, samples: Dataset) -> None:
         """The data set whose items the next batches index (sent to every helper once)."""

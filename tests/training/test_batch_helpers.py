@@ -11,6 +11,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 import fadnet_nas
+from fadnet_nas.cli.flags import command_message
 from fadnet_nas.data import SyntheticStereo
 from fadnet_nas.data.synthetic import synthetic_stages
 from fadnet_nas.errors import TrainingError, UsageError
@@ -102,8 +103,9 @@ def test_a_helper_that_dies_is_a_clear_error_not_a_hang():
         process = made._helpers[0][0]
         process.kill()
         process.join()
-        with pytest.raises(TrainingError, match=r"batch helper process ended unexpectedly .*--batch-helpers 0"):
+        with pytest.raises(TrainingError, match=r"^batch helpers: a helper process ended unexpectedly .*; 0 of them") as error:
             made.batch([0, 1, 2, 3])
+        assert command_message(error.value).startswith("--batch-helpers: a helper process ended")
     finally:
         made.close()
 
