@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-helpers", type=cli.nonneg_int, default=None,
                    help="with --workers 0: processes that make each batch's samples together with the training process "
                         "when the step needs them (the same batches to the bit); default: one fewer than the intra-op "
-                        "threads (torch.get_num_threads()), at most the batch size; 0: none")
+                        "threads (torch.get_num_threads()), at most one fewer than the batch size; 0: none")
     p.add_argument("--val-samples", type=cli.nonneg_int, default=50, help="validation pairs scored after every epoch (0 = none)")
     p.add_argument("--amp", choices=tuple(AMP_CHOICES), default="auto",
                    help="mixed precision: auto (fp16 on CUDA, fp32 on the CPU), on (also bf16 on the CPU), off")
