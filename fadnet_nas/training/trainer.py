@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from ..errors import FadnetError, TrainingError, UsageError
@@ -37,7 +37,7 @@ from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evalua
 from ..files import remove_stale_temps
 from ..model import build_model
 from .average import WeightAverage
-from .batches import collate_batch, epoch_samples
+from .batches import epoch_loader, epoch_samples
 from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .helpers import BatchHelpers, default_helper_count
 from .losses import fadnet_loss, matching_loss
@@ -396,14 +396,13 @@ class Trainer:
     # one step ------------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> Iterable[dict]:
         """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
-        cfg = self.config
-        samples = epoch_samples(self.train_data, cfg, round_index, epoch, steps, first_step)
-        if self.batch_helpers:
-            if self._helpers is None:
-                self._helpers = BatchHelpers(self.batch_helpers)
-            return self._helpers.batches(samples, cfg.batch_size)
-        return DataLoader(samples, batch_size=cfg.batch_size, num_workers=cfg.workers, collate_fn=collate_batch,
-                          pin_memory=self.device.type == "cuda")
+        if not self.batch_helpers:
+            return epoch_loader(self.train_data, self.config, round_index, epoch, steps, first_step,
+                                pin_memory=self.device.type == "cuda")
+        if self._helpers is None:  # a second run() of this trainer
+            self._helpers = BatchHelpers(self.batch_helpers)
+        samples = epoch_samples(self.train_data, self.config, round_index, epoch, steps, first_step)
+        return self._helpers.batches(samples, self.config.batch_size)
 
     def _on_device(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """A batch's left and right views, ground-truth disparity and validity mask, on the run's device."""
