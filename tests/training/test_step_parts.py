@@ -158,11 +158,17 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
     from fadnet_nas.data import SyntheticConfig, build_dataset
     from fadnet_nas.training import TrainConfig, Trainer, fadnet_loss, synthetic_schedule
 
-    data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(height=64, width=128), seed=0)
+    # make train's crop and batch: an Inductor setting once tried here (cpp.enable_loop_tail_vec off) computed
+    # FADNet-T's gradients right at 64x128 and 468x off at 128x256, and its runs learnt nothing
+    data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(height=128, width=256), seed=0)
     config = TrainConfig(spec=fadnet_nas.variant("fadnet-t"), schedule=synthetic_schedule().with_length(steps=1), out_dir=None,
-                         batch_size=2, crop_size=(64, 128), seed=0, progress=False, report=False, curve_every=0,
+                         batch_size=4, crop_size=(128, 256), seed=0, progress=False, report=False, curve_every=0,
                          train_backend="compiled")
     trainer = Trainer(config, data, None)
+    with torch.no_grad():  # RB-NetS's residual heads start at zero: give RB-NetS (and the warp) a gradient to check
+        for name, parameter in trainer.network.named_parameters():
+            if name.startswith("dispnetres.pred_res"):
+                parameter.normal_(0, 0.1, generator=torch.Generator().manual_seed(0))
     batch = next(iter(trainer._loader(0, 0, 1, 0)))
     trainer.network.train()
     results = []
