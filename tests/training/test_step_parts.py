@@ -158,8 +158,8 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
     from fadnet_nas.data import SyntheticConfig, build_dataset
     from fadnet_nas.training import TrainConfig, Trainer, fadnet_loss, synthetic_schedule
 
-    # make train's crop and batch: an Inductor setting once tried here (cpp.enable_loop_tail_vec off) computed
-    # FADNet-T's gradients right at 64x128 and 468x off at 128x256, and its runs learnt nothing
+    # make train's crop and batch: Inductor's loops depend on the sizes, and a graph can be right at 64x128 and
+    # wrong at 128x256 (benchmarks/README.md, "The compiled training step on the CPU, tried and not kept")
     data = build_dataset("synthetic:8", "train", synthetic=SyntheticConfig(height=128, width=256), seed=0)
     config = TrainConfig(spec=fadnet_nas.variant("fadnet-t"), schedule=synthetic_schedule().with_length(steps=1), out_dir=None,
                          batch_size=4, crop_size=(128, 256), seed=0, progress=False, report=False, curve_every=0,
