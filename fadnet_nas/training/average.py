@@ -64,7 +64,18 @@ class WeightAverage(AveragedModel):
             floats = [i for i, t in enumerate(mine) if t.is_floating_point()]
             if floats:
                 torch._foreach_lerp_([mine[i] for i in floats], [theirs[i] for i in floats], 1.0 - decay)
-            for a, b in zip(mine, theirs):  # integer buffers (BN's num_batches_tracked), as get_ema_multi_avg_fn does
-                if not a.is_floating_point():
-                    a.copy_(a * decay + b * (1.0 - decay))
+            _average_integers([t for t in mine if not t.is_floating_point()],
+                              [t for t in theirs if not t.is_floating_point()], decay)
         self.n_averaged += 1
+
+
+def _average_integers(mine: list[torch.Tensor], theirs: list[torch.Tensor], decay: float) -> None:
+    """``a.copy_(a * decay + b * (1 - decay))`` for each pair, as ``get_ema_multi_avg_fn`` does for integer buffers
+    (BN's ``num_batches_tracked``), with the same values, in a few operations on all of them joined: one tensor at a
+    time, FADNet-T's 50 counters took 1 ms of every step's average."""
+    if not mine:
+        return
+    joined = torch.cat([t.reshape(-1) for t in mine])
+    averaged = joined * decay + torch.cat([t.reshape(-1) for t in theirs]) * (1.0 - decay)
+    pieces = averaged.split([t.numel() for t in mine])
+    torch._foreach_copy_(mine, [piece.view(t.shape) for piece, t in zip(pieces, mine)])
