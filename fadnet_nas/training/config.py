@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from torch.optim.adam import adam
 
 from ..spec import Spec
 from .schedule import Schedule
@@ -75,13 +76,64 @@ def training_layout(model: torch.nn.Module, device: torch.device, channels_last:
     return torch.channels_last if channels_last else torch.contiguous_format
 
 
+class Adam(torch.optim.Adam):
+    """``torch.optim.Adam`` whose fused CPU update reads channels_last tensors where they lie.
+
+    torch's fused CPU kernel takes contiguous tensors: it copies each channels_last parameter, its gradient and
+    its three moments into contiguous ones and the results back, every step. Those copies were about a third of
+    the update's time on FADNet-T and tens of milliseconds of a sandwich step, whose supernet holds 17.5 M
+    parameters (``benchmarks/README.md``, "The optimizer's copies"). Here a parameter that is dense in another
+    order (channels_last), with its gradient and moments laid out alike, reaches the kernel as a one-dimensional
+    view of its memory: the same update of every element, to the bit, and the same state (``state_dict``) as
+    ``torch.optim.Adam``'s. Anything else (not fused, not on the CPU, a closure, a gradient scaler's
+    ``grad_scale``/``found_inf``) is ``torch.optim.Adam.step`` itself.
+    """
+
+    @torch.no_grad()
+    def step(self, closure=None):  # noqa: ANN001, ANN201 - torch.optim.Adam.step's signature
+        if (closure is not None or getattr(self, "grad_scale", None) is not None or getattr(self, "found_inf", None) is not None
+                or not all(group["fused"] and not group["differentiable"] and not group["capturable"] for group in self.param_groups)
+                or any(p.device.type != "cpu" for group in self.param_groups for p in group["params"])
+                or not all("decoupled_weight_decay" in group for group in self.param_groups)):  # an older torch's Adam
+            return super().step(closure)
+        for group in self.param_groups:
+            lists: tuple[list[torch.Tensor], ...] = ([], [], [], [], [], [])
+            has_complex = self._init_group(group, *lists)
+            params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, state_steps = _dense_views(lists, group["amsgrad"])
+            beta1, beta2 = group["betas"]
+            adam(params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, state_steps, amsgrad=group["amsgrad"],
+                 has_complex=has_complex, beta1=beta1, beta2=beta2, lr=group["lr"],
+                 weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"], foreach=group["foreach"],
+                 capturable=False, differentiable=False, fused=True, grad_scale=None, found_inf=None,
+                 decoupled_weight_decay=group["decoupled_weight_decay"])
+        return None
+
+
+def _dense_views(lists: tuple[list[torch.Tensor], ...], amsgrad: bool) -> tuple[list[torch.Tensor], ...]:
+    """``Adam._init_group``'s lists (parameters, gradients, moments, AMSGrad's maxima, steps) with every parameter that
+    is channels_last and not contiguous, and whose gradient and moments have its strides, replaced (with them) by
+    one-dimensional views of the same memory."""
+    params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, state_steps = (list(x) for x in lists)
+    for i, p in enumerate(params):
+        if p.dim() != 4 or p.is_contiguous() or not p.is_contiguous(memory_format=torch.channels_last):
+            continue
+        group = [grads, exp_avgs, exp_avg_sqs] + ([max_exp_avg_sqs] if amsgrad else [])
+        if any(tensors[i].stride() != p.stride() or tensors[i].shape != p.shape for tensors in group):
+            continue
+        for tensors in [params, *group]:
+            t = tensors[i]
+            tensors[i] = t.as_strided((t.numel(),), (1,), t.storage_offset())
+    return params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, state_steps
+
+
 def make_optimizer(model: torch.nn.Module, schedule: Schedule, device: torch.device) -> torch.optim.Adam:
     """Adam (AMSGrad as the schedule says) over ``model``'s parameters, at the first round's rate.
 
     The fused implementation (one kernel for every parameter's whole update) where torch has it for
     the device, CPU and CUDA: on FADNet-T's 264 tensors it takes a third of the time of the foreach
-    one (``benchmarks/bench_train_step.py``); elsewhere foreach.
+    one (``benchmarks/bench_train_step.py``); elsewhere foreach. On the CPU it is :class:`Adam`, which
+    spares the fused kernel its copies of channels_last tensors.
     """
     fast = {"fused": True} if device.type in ("cpu", "cuda") else {"foreach": True}
-    return torch.optim.Adam(model.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas, amsgrad=schedule.amsgrad,
-                            weight_decay=schedule.weight_decay, **fast)
+    return Adam(model.parameters(), lr=schedule.rounds[0].lr, betas=schedule.betas, amsgrad=schedule.amsgrad,
+                weight_decay=schedule.weight_decay, **fast)

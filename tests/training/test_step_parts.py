@@ -11,6 +11,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 import fadnet_nas
 from fadnet_nas.training.average import WeightAverage
+from fadnet_nas.training.config import Adam, _dense_views
 from fadnet_nas.training.losses import multiscale_loss, pool_ground_truth
 
 
@@ -241,3 +242,46 @@ def test_an_error_making_a_batch_early_is_raised_where_the_batch_is_taken():
     batches.prefetch()  # raises nothing here
     with pytest.raises(FileNotFoundError, match="0001.png"):
         next(batches)
+
+
+@pytest.mark.parametrize("amsgrad", [True, False])
+def test_the_adam_of_channels_last_tensors_is_torch_s_fused_adam_to_the_bit(amsgrad):
+    torch.manual_seed(0)
+    model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).to(memory_format=torch.channels_last)
+    twin = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).to(memory_format=torch.channels_last)
+    twin.load_state_dict(model.state_dict())
+    settings = dict(lr=1e-2, betas=(0.9, 0.999), amsgrad=amsgrad, weight_decay=1e-4, fused=True)
+    reference, ours = torch.optim.Adam(model.parameters(), **settings), Adam(twin.parameters(), **settings)
+    generator = torch.Generator().manual_seed(1)
+    for step in range(3):
+        for a, b in zip(model.parameters(), twin.parameters()):
+            grad = torch.randn(a.shape, generator=generator)
+            if step == 1 and a.dim() == 4:  # a gradient in another layout than its parameter: the plain path for it
+                grad = grad.contiguous() if a.is_contiguous(memory_format=torch.channels_last) else grad
+            else:
+                grad = grad.contiguous(memory_format=torch.channels_last) if a.dim() == 4 else grad
+            a.grad, b.grad = grad.clone(), grad.clone()
+        reference.step()
+        ours.step()
+    assert any(not p.is_contiguous() for p in twin.parameters())  # there were channels_last parameters to view
+    assert all(torch.equal(a, b) and a.stride() == b.stride() for a, b in zip(model.parameters(), twin.parameters()))
+    expected, got = reference.state_dict(), ours.state_dict()
+    assert expected["param_groups"] == got["param_groups"]
+    for index, state in expected["state"].items():
+        assert state.keys() == got["state"][index].keys()
+        assert all(torch.equal(v, got["state"][index][k]) and v.stride() == got["state"][index][k].stride() for k, v in state.items())
+    Adam(twin.parameters(), **settings).load_state_dict(expected)  # each loads the other's state
+
+
+def test_the_dense_views_share_memory_with_the_tensors_they_replace():
+    p = torch.randn(4, 3, 5, 5).contiguous(memory_format=torch.channels_last)
+    moments = [torch.zeros_like(p) for _ in range(4)]
+    flat = torch.randn(10)
+    lists = ([p, flat], [moments[0], flat.clone()], [moments[1], flat.clone()], [moments[2], flat.clone()], [moments[3], flat.clone()],
+             [torch.tensor(0.0), torch.tensor(0.0)])
+    before = p.clone()
+    params, grads, *_ = _dense_views(lists, amsgrad=True)
+    assert params[0].shape == (p.numel(),) and params[0].data_ptr() == p.data_ptr() and params[1] is flat
+    assert lists[0][0] is p  # the caller's lists are left as they were
+    params[0].add_(1.0)
+    assert torch.equal(p, before + 1) and grads[0].data_ptr() == moments[0].data_ptr()
