@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
+import platform
 import sys
 from collections.abc import Callable, Sequence
 
@@ -33,14 +35,42 @@ Main = Callable[[Sequence[str] | None], int]
 #: to the bit). Memory stays as it was (about 1.1 GB at its peak either way).
 ONEDNN_PRIMITIVE_CACHE = 16384
 
+#: glibc malloc settings every command runs with (``mallopt``): blocks up to this size come from the heap, never
+#: from a fresh mapping, and freed memory goes back to the system only past :data:`MALLOC_TRIM_THRESHOLD`. With
+#: glibc's defaults a supernet's sandwich step gave its tensors of several MB (the widest subnet's weight slices,
+#: their gradients, the optimizer's copies of channels_last parameters) back to the system after each step and
+#: took them again on the next, touching every page anew: 11,000-21,000 page faults (45-84 MB) a step, against
+#: about 2,000 with these, and the step 1.4x faster (``benchmarks/README.md``, "Page faults of the sandwich
+#: step"); the values are the same to the bit, only where memory comes from changes. glibc's largest threshold.
+MALLOC_MMAP_THRESHOLD = 32 << 20
+MALLOC_TRIM_THRESHOLD = 1 << 30
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
+
 
 def prepare_process() -> None:
     """What every command sets before its first convolution: oneDNN's primitive cache at :data:`ONEDNN_PRIMITIVE_CACHE`
     entries, unless ``ONEDNN_PRIMITIVE_CACHE_CAPACITY`` (or oneDNN's older ``DNNL_`` name) is set already, which
     wins. oneDNN reads it when it makes its first primitive, so a process that ran a convolution before keeps its
-    capacity."""
+    capacity. And glibc's malloc keeps freed memory for reuse (:func:`keep_freed_memory`)."""
     if "ONEDNN_PRIMITIVE_CACHE_CAPACITY" not in os.environ and "DNNL_PRIMITIVE_CACHE_CAPACITY" not in os.environ:
         os.environ["ONEDNN_PRIMITIVE_CACHE_CAPACITY"] = str(ONEDNN_PRIMITIVE_CACHE)
+    keep_freed_memory()
+
+
+def keep_freed_memory() -> bool:
+    """glibc's malloc set to keep what a process frees for its next allocations (:data:`MALLOC_MMAP_THRESHOLD`,
+    :data:`MALLOC_TRIM_THRESHOLD`), unless ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` (glibc's own
+    variables) or ``GLIBC_TUNABLES`` are set, which win. Whether it was set: not on another C library or system."""
+    if any(name in os.environ for name in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "GLIBC_TUNABLES")):
+        return False
+    if sys.platform != "linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    # mallopt returns 1 on success; the mmap threshold first, which also stops glibc moving both with each free
+    return bool(libc.mallopt(_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD)) and bool(libc.mallopt(_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD))
 
 
 def run(main: Main, argv: Sequence[str] | None = None) -> int:

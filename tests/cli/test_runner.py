@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import platform
+import subprocess
+import sys
 
 import pytest
 
@@ -90,9 +93,6 @@ def test_a_command_keeps_every_onednn_primitive_of_a_run_that_makes_more_than_th
     """A supernet's subnets make a few thousand convolution primitives: at oneDNN's default capacity they are made
     again step after step; a command keeps them all, and its second pass over the same shapes makes none (a
     library caller keeps oneDNN's default, and makes every one again)."""
-    import subprocess
-    import sys
-
     script = tmp_path / "many.py"
     script.write_text(_MANY_CONVOLUTIONS)
     env = {k: v for k, v in os.environ.items() if not k.endswith("PRIMITIVE_CACHE_CAPACITY")}
@@ -114,3 +114,37 @@ def test_a_primitive_cache_capacity_the_user_set_wins(monkeypatch):
     monkeypatch.setenv("DNNL_PRIMITIVE_CACHE_CAPACITY", "64")
     prepare_process()
     assert "ONEDNN_PRIMITIVE_CACHE_CAPACITY" not in os.environ
+
+
+_REUSE = """
+import resource, sys, torch
+from fadnet_nas.cli.runner import prepare_process
+prepare_process()
+faults = []
+for _ in range(6):  # what a sandwich step does: many tensors of a few MB, all freed at once at its end
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    tensors = [torch.ones(2 << 20) for _ in range(12)]  # 12 x 8 MB
+    del tensors
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(max(faults[2:]))
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux" or platform.libc_ver()[0] != "glibc", reason="glibc's malloc")
+def test_every_command_keeps_freed_memory_for_its_next_allocations(tmp_path):
+    script = tmp_path / "reuse.py"
+    script.write_text(_REUSE)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
+    out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    pages = 12 * (8 << 20) // 4096
+    assert int(out.stdout.strip()) < pages // 20  # the 96 MB came back from the heap, not as fresh pages
+
+
+def test_a_malloc_setting_the_user_made_wins(monkeypatch):
+    from fadnet_nas.cli.runner import keep_freed_memory
+
+    for name in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "GLIBC_TUNABLES"):
+        monkeypatch.setenv(name, "1")
+        assert keep_freed_memory() is False
+        monkeypatch.delenv(name)
