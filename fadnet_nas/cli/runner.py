@@ -35,13 +35,13 @@ Main = Callable[[Sequence[str] | None], int]
 #: to the bit). Memory stays as it was (about 1.1 GB at its peak either way).
 ONEDNN_PRIMITIVE_CACHE = 16384
 
-#: glibc malloc settings every command runs with (``mallopt``): blocks up to this size come from the heap, never
-#: from a fresh mapping, and freed memory goes back to the system only past :data:`MALLOC_TRIM_THRESHOLD`. With
-#: glibc's defaults a supernet's sandwich step gave its tensors of several MB (the widest subnet's weight slices,
-#: their gradients, the optimizer's copies of channels_last parameters) back to the system after each step and
-#: took them again on the next, touching every page anew: 11,000-21,000 page faults (45-84 MB) a step, against
-#: about 2,000 with these, and the step 1.4x faster (``benchmarks/README.md``, "Page faults of the sandwich
-#: step"); the values are the same to the bit, only where memory comes from changes. glibc's largest threshold.
+#: glibc malloc settings every command runs with (``mallopt``): blocks up to this size (glibc's largest mmap
+#: threshold) come from the heap, never from a fresh mapping, and freed memory goes back to the system only past
+#: :data:`MALLOC_TRIM_THRESHOLD`. With glibc's defaults a supernet's sandwich step gave its tensors of several MB
+#: (the subnets' weight slices, the supernet's gradients) back to the system after each step and took them again
+#: on the next, touching every page anew: 9,200-11,200 page faults and 31-45 ms of system time a step, against
+#: 0-260 and 8-16 ms with these; its wall time stayed within the VM's spread (``benchmarks/README.md``, "The
+#: step's last small costs"). The values are the same to the bit: only where memory comes from changes.
 MALLOC_MMAP_THRESHOLD = 32 << 20
 MALLOC_TRIM_THRESHOLD = 1 << 30
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h

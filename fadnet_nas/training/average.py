@@ -71,8 +71,8 @@ class WeightAverage(AveragedModel):
 
 def _average_integers(mine: list[torch.Tensor], theirs: list[torch.Tensor], decay: float) -> None:
     """``a.copy_(a * decay + b * (1 - decay))`` for each pair, as ``get_ema_multi_avg_fn`` does for integer buffers
-    (BN's ``num_batches_tracked``), with the same values, in a few operations on all of them joined: one tensor at a
-    time, FADNet-T's 50 counters took 1 ms of every step's average."""
+    (BN's ``num_batches_tracked``), with the same values, in a few operations on all of them joined: FADNet-T's
+    average (50 counters) 2.10 against 2.22 ms an update one tensor at a time (``benchmarks/bench_step_parts.py``)."""
     if not mine:
         return
     joined = torch.cat([t.reshape(-1) for t in mine])

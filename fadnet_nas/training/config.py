@@ -80,9 +80,9 @@ class Adam(torch.optim.Adam):
     """``torch.optim.Adam`` whose fused CPU update reads channels_last tensors where they lie.
 
     torch's fused CPU kernel takes contiguous tensors: it copies each channels_last parameter, its gradient and
-    its three moments into contiguous ones and the results back, every step. Those copies were about a third of
-    the update's time on FADNet-T and tens of milliseconds of a sandwich step, whose supernet holds 17.5 M
-    parameters (``benchmarks/README.md``, "The optimizer's copies"). Here a parameter that is dense in another
+    its moments into contiguous ones and the results back, every step. For the main job's supernet (17.5 M
+    parameters) the update took 28.9 ms with those copies and 19.2 ms without; FADNet-T's small tensors gain
+    nothing (``benchmarks/README.md``, "The step's last small costs"). Here a parameter that is dense in another
     order (channels_last), with its gradient and moments laid out alike, reaches the kernel as a one-dimensional
     view of its memory: the same update of every element, to the bit, and the same state (``state_dict``) as
     ``torch.optim.Adam``'s. Anything else (not fused, not on the CPU, a closure, a gradient scaler's
