@@ -245,7 +245,17 @@ def test_an_error_making_a_batch_early_is_raised_where_the_batch_is_taken():
 
 
 @pytest.mark.parametrize("amsgrad", [True, False])
-def test_the_adam_of_channels_last_tensors_is_torch_s_fused_adam_to_the_bit(amsgrad):
+def test_the_adam_of_channels_last_tensors_is_torch_s_fused_adam_to_the_bit(amsgrad, monkeypatch):
+    from fadnet_nas.training import config as config_module
+
+    viewed = []
+
+    def spy(lists, amsgrad):
+        made = _dense_views(lists, amsgrad)
+        viewed.append(sum(a is not b for a, b in zip(made[0], lists[0])))
+        return made
+
+    monkeypatch.setattr(config_module, "_dense_views", spy)
     torch.manual_seed(0)
     model = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).to(memory_format=torch.channels_last)
     twin = fadnet_nas.build_model(fadnet_nas.variant("fadnet-t")).to(memory_format=torch.channels_last)
@@ -263,7 +273,8 @@ def test_the_adam_of_channels_last_tensors_is_torch_s_fused_adam_to_the_bit(amsg
             a.grad, b.grad = grad.clone(), grad.clone()
         reference.step()
         ours.step()
-    assert any(not p.is_contiguous() for p in twin.parameters())  # there were channels_last parameters to view
+    # the views were what the kernel got: for the 4-D parameters at steps 0 and 2, none at step 1
+    assert viewed[0] == viewed[2] == sum(not p.is_contiguous() for p in twin.parameters()) > 0 and viewed[1] == 0
     assert all(torch.equal(a, b) and a.stride() == b.stride() for a, b in zip(model.parameters(), twin.parameters()))
     expected, got = reference.state_dict(), ours.state_dict()
     assert expected["param_groups"] == got["param_groups"]
