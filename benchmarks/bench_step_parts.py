@@ -134,8 +134,7 @@ def _faults_child(steps: int) -> dict:
 
 def _faults(repeats: int) -> dict:
     out: dict = {"glibc defaults": [], "keep_freed_memory": []}
-    for i in range(2 * 2):
-        name = list(out)[i % 2]
+    for name in list(out) * 2:  # two processes each, alternating
         env = dict(os.environ)
         env.pop("MALLOC_MMAP_THRESHOLD_", None)
         env.pop("MALLOC_TRIM_THRESHOLD_", None)
@@ -158,10 +157,7 @@ def main() -> None:
     p.add_argument("--results", default="benchmarks/results/step_parts.json")
     p.add_argument("--faults-child", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.faults_child:
-        from fadnet_nas.cli.runner import prepare_process
-
-        prepare_process()
+    if args.faults_child:  # bench_train_step's child prepares the process as a command does
         print(json.dumps(_faults_child(args.faults_child)))
         return
     import torch
