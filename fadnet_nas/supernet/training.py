@@ -320,7 +320,7 @@ class SupernetTrainer(Trainer):
         ``teacher`` (the largest's detached prediction and its mask) where the sandwich distils: (its final outputs,
         the loss); a non-finite loss fails the step with the subnet named."""
         left, right, gt, valid = tensors
-        with torch.autocast(self.device.type, enabled=self.amp):  # autocast is per thread
+        with self.autocast():  # per thread, and without the process-wide cache that makes threads' results differ
             outputs = self.forward_model(left, right, ratios=pair, return_correlation=bool(self.matching_weight),
                                          leaves=leaves)
         initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)

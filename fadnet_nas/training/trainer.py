@@ -413,7 +413,7 @@ class Trainer:
         left, right, gt, valid = self._on_device(batch)
         self.optimizer.zero_grad(set_to_none=True)
         matching = self.matching_weight
-        with torch.autocast(self.device.type, enabled=self.amp):
+        with self.autocast():
             outputs = self.forward_model(left, right, return_correlation=True) if matching else self.forward_model(left, right)
         initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
         if not torch.isfinite(loss):
@@ -421,6 +421,18 @@ class Trainer:
         self.scaler.scale(loss).backward()
         self.optimizer_step()
         return loss.item(), self._train_epe(final[0].detach(), gt, valid)
+
+    def autocast(self) -> torch.autocast:
+        """The mixed-precision context of a training forward (``amp``; off: a context that changes nothing).
+
+        Without autocast's cache of cast weights: with it, a weight used twice in a forward (the extractor's, on the
+        left and the right view) is cast once and the two uses' gradients are summed in the low precision; without
+        it, each use has a cast of its own and the sum is in float32. The cache is also one for the whole process,
+        emptied whenever any thread leaves its outermost autocast: a subnet running beside another (the supernet's
+        parallel sandwich step) would get one cast or two depending on when the other finished, and so gradients
+        that differ from run to run.
+        """
+        return torch.autocast(self.device.type, enabled=self.amp, cache_enabled=False)
 
     def _train_epe(self, disparity: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> float:
         """The batch's EPE on valid pixels below ``max_disp``, as a masked sum (no boolean indexing, as the loss)."""

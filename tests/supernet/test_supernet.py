@@ -409,6 +409,48 @@ def test_the_subnets_gradients_are_added_in_the_steps_order_whichever_thread_add
         assert pairs == [p for p in subnets if p != trainer.network.largest]  # the full width adds into .grad itself
 
 
+def test_a_subnets_bf16_gradients_do_not_depend_on_when_another_thread_leaves_autocast(tmp_path):
+    """autocast's cache of cast weights is one for the process and emptied when any thread leaves its outermost
+    autocast; the extractor's weights are used twice (left and right view), so with the cache a subnet's gradients
+    depended on whether the other group finished between the two uses (the main job's supernet differed run to run).
+    Here another thread leaves autocast exactly there."""
+    import threading
+
+    trainer = _trainer(_tiny(tmp_path, amp=True), None)
+    batch = next(iter(trainer._loader(0, 0, 1, 0)))
+    tensors = trainer._on_device(batch)
+    weights = trainer.config.schedule.rounds[0].weights
+    pair = (1, 2)
+    trainer.network._plan(pair)
+    first_layer = trainer.network._templates[pair].get_submodule("extract_network.conv1")
+
+    def leave_autocast_elsewhere() -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            pass
+
+    def gradients(interrupted: bool) -> dict[str, torch.Tensor]:
+        calls = []
+
+        def after(module, args, out) -> None:
+            calls.append(1)
+            if interrupted and len(calls) == 1:  # between the left view's pass and the right's
+                other = threading.Thread(target=leave_autocast_elsewhere)
+                other.start()
+                other.join()
+
+        hook = first_layer.register_forward_hook(after)
+        try:
+            leaves, loss, _ = trainer._subnet_pass(pair, tensors, weights, first=False)
+        finally:
+            hook.remove()
+        assert len(calls) == 2 and math.isfinite(loss)
+        return {name: leaf.grad for name, leaf in leaves.items() if leaf.grad is not None}
+
+    quiet, interrupted = gradients(False), gradients(True)
+    assert quiet.keys() == interrupted.keys() and any(name.startswith("extract_network.") for name in quiet)
+    assert all(torch.equal(quiet[name], interrupted[name]) for name in quiet)
+
+
 def test_an_error_while_adding_a_subnets_gradients_fails_the_step_without_a_hang(tmp_path, monkeypatch):
     import threading
 
