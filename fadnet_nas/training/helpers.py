@@ -15,6 +15,7 @@ The helpers ignore SIGINT: Ctrl-C is the training process's to handle (checkpoin
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -73,6 +74,8 @@ def _helper_main(connection: Any, counter: Any) -> None:
     """A helper's loop: an epoch's samples (``("samples", dataset)``), then batches (``("batch", positions)``):
     claim slots until none is left, then send back ``[(slot, item), ...]`` (an item that raised: the error)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):  # blocked since the fork (BatchHelpers): a Ctrl-C meanwhile is dropped now
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     # one intra-op thread: the cores are the training process's and the other helpers'. (Not cv2.setNumThreads: in
     # a child forked after OpenCV's thread pool ran, reconfiguring the pool waits for threads that are not there.)
     torch.set_num_threads(1)
@@ -101,6 +104,20 @@ def _helper_main(connection: Any, counter: Any) -> None:
             connection.send((made, TrainingError(f"a batch helper failed: {type(error).__name__}: {error} ({exc})")))
 
 
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in the calling thread (a child started meanwhile inherits the mask); a Ctrl-C that came
+    meanwhile is delivered when it ends. Nothing where the platform has no signal masks."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 class BatchHelpers:
     """``count`` helper processes that make each batch's samples together with the calling process.
 
@@ -121,7 +138,8 @@ class BatchHelpers:
             ours, theirs = self._context.Pipe()
             process = self._context.Process(target=_helper_main, args=(theirs, self._counter), daemon=True,
                                             name="fadnet-batch-helper")
-            process.start()
+            with _sigint_blocked():  # a helper is born deaf to Ctrl-C, not only once it has set its handler
+                process.start()
             theirs.close()
             self._helpers.append((process, ours))
 

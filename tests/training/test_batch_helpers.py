@@ -119,6 +119,27 @@ def test_helpers_ignore_ctrl_c_which_is_the_training_process_s(helpers):
     assert [int(item["value"]) for item in helpers.batch([0, 1, 2, 3])] == [0, 1, 2, 3]
 
 
+def test_a_ctrl_c_before_a_helper_has_set_its_handler_does_not_kill_it(monkeypatch):
+    """Helpers are started with SIGINT blocked: a Ctrl-C between the fork and the helper's own handler (here made
+    long) used to kill it, or to interrupt the fork's clean-up of the interpreter's locks."""
+    original = helpers_module._helper_main
+
+    def slow_to_start(*args) -> None:
+        time.sleep(0.3)
+        original(*args)
+
+    monkeypatch.setattr(helpers_module, "_helper_main", slow_to_start)
+    made = BatchHelpers(2)
+    try:
+        for process, _ in made._helpers:
+            os.kill(process.pid, signal.SIGINT)
+        made.start_epoch(_Numbers())
+        assert [int(item["value"]) for item in made.batch([0, 1, 2, 3])] == [0, 1, 2, 3]
+        assert all(process.is_alive() for process, _ in made._helpers)
+    finally:
+        made.close()
+
+
 def test_close_ends_the_helpers_and_may_be_called_twice():
     made = BatchHelpers(2)
     processes = [process for process, _ in made._helpers]
