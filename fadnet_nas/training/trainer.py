@@ -19,6 +19,7 @@ batch, and only rank 0 writes files.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -422,7 +423,7 @@ class Trainer:
         self.optimizer_step()
         return loss.item(), self._train_epe(final[0].detach(), gt, valid)
 
-    def autocast(self) -> torch.autocast:
+    def autocast(self) -> contextlib.AbstractContextManager:
         """The mixed-precision context of a training forward (``amp``; off: a context that changes nothing).
 
         Without autocast's cache of cast weights: with it, a weight used twice in a forward (the extractor's, on the
@@ -431,8 +432,13 @@ class Trainer:
         emptied whenever any thread leaves its outermost autocast: a subnet running beside another (the supernet's
         parallel sandwich step) would get one cast or two depending on when the other finished, and so gradients
         that differ from run to run.
+
+        Off, it is no autocast at all: a disabled one still sets the process's cache flag, and a compiled forward
+        guards on that flag, so the compiled backend compiled its graph again for any call outside this context.
         """
-        return torch.autocast(self.device.type, enabled=self.amp, cache_enabled=False)
+        if not self.amp:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, cache_enabled=False)
 
     def _train_epe(self, disparity: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> float:
         """The batch's EPE on valid pixels below ``max_disp``, as a masked sum (no boolean indexing, as the loss)."""

@@ -186,8 +186,11 @@ def test_the_compiled_training_step_computes_what_the_eager_one_does():
     scale = max(g.abs().max().item() for g in eager_grads.values())
     for name, grad in eager_grads.items():
         assert torch.allclose(grad, compiled_grads[name], rtol=1e-3, atol=1e-3 * scale), name
+    compiles = torch._dynamo.utils.counters["stats"]["unique_graphs"]
     trainer.run()  # and whole compiled steps train
     assert trainer.weights_finite() and trainer.position.global_step == 4
+    # on the graph compiled above: the trainer's fp32 steps change no state a compiled graph guards on
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == compiles
 
 
 def test_a_channels_last_training_step_computes_what_an_nchw_one_does():
