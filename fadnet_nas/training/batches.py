@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -88,3 +89,39 @@ def epoch_loader(data: Dataset, config: TrainConfig, round_index: int, epoch: in
     """The batches of :func:`epoch_samples`, through a DataLoader with ``config.workers`` worker processes."""
     return DataLoader(epoch_samples(data, config, round_index, epoch, steps, first_step), batch_size=config.batch_size,
                       num_workers=config.workers, collate_fn=collate_batch, pin_memory=pin_memory)
+
+
+class Lookahead:
+    """An iterator over a loader's batches whose next one another thread can make early (:meth:`prefetch`).
+
+    One thread at a time advances the loader (a lock); what a prefetch raised is raised where the batch is taken.
+    """
+
+    def __init__(self, batches: Any) -> None:
+        self._iterator = iter(batches)
+        self._lock = threading.Lock()
+        self._ready: tuple | None = None  # (batch,), (): the end, or (None, exception)
+
+    def prefetch(self) -> None:
+        with self._lock:
+            if self._ready is None:
+                try:
+                    self._ready = (next(self._iterator),)
+                except StopIteration:
+                    self._ready = ()
+                except Exception as error:  # raised again by __next__, in the loop's thread
+                    self._ready = (None, error)
+
+    def __iter__(self) -> Lookahead:
+        return self
+
+    def __next__(self) -> Any:
+        with self._lock:
+            if self._ready is None:
+                return next(self._iterator)
+            ready, self._ready = self._ready, None
+        if not ready:
+            raise StopIteration
+        if len(ready) == 2:
+            raise ready[1]
+        return ready[0]

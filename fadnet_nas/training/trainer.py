@@ -3,8 +3,9 @@
 :class:`Trainer` runs rounds of epochs of steps (forward, loss, update, the moving average's update),
 learning-curve points between steps and a validation after every epoch, and saves after every epoch
 and on a stop (Ctrl-C: :meth:`Trainer.request_stop`). Its settings are a :class:`~.config.TrainConfig`;
-what it writes has its own modules: ``last.pth``, ``final.pth`` and ``summary.json``
-(:mod:`.run_checkpoint`), the metrics files and the printed lines (:mod:`.metrics_log`).
+what a step does is :mod:`.step`'s, what it scores between steps :mod:`.validation`'s, and what it
+writes has its own modules: ``last.pth``, ``final.pth`` and ``summary.json`` (:mod:`.run_checkpoint`),
+the metrics files and the printed lines (:mod:`.metrics_log`).
 
 Determinism is by position (:mod:`.batches`), so a run resumed from any checkpoint sees exactly the
 batches the uninterrupted run would have seen; RNG states are saved as well (:mod:`.state`), for
@@ -19,9 +20,7 @@ batch, and only rank 0 writes files.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable
@@ -34,18 +33,18 @@ from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from ..errors import FadnetError, TrainingError, UsageError
-from ..evaluation import ConstantGuess, EvaluationResult, constant_guess, evaluate
 from ..files import remove_stale_temps
 from ..model import build_model
 from .average import WeightAverage
-from .batches import epoch_loader, epoch_samples
+from .batches import Lookahead, epoch_loader, epoch_samples
 from .config import TRAIN_BACKENDS, TrainConfig, make_optimizer, training_layout
 from .helpers import BatchHelpers, default_helper_count
-from .losses import fadnet_loss, matching_loss
 from .metrics_log import MetricsLog, RoundSummary, round_summary
 from .run_checkpoint import RUN_FILES, Position, last_good, read_last, restore_last, run_summary, save_last, weights_finite, write_final
 from .schedule import Round
 from .state import load_init, rank_checksums
+from .step import TrainingStep
+from .validation import RunValidation
 
 #: Raised whenever a change to the training code changes what a run learns from the same settings, so
 #: that stored supernets (keyed by settings) and a study's cached proxy scores from older code are not
@@ -65,43 +64,7 @@ class _Round:
     epes: list[float] = field(default_factory=list)
 
 
-class _Lookahead:
-    """An iterator over a loader's batches whose next one another thread can make early (:meth:`prefetch`).
-
-    One thread at a time advances the loader (a lock); what a prefetch raised is raised where the batch is taken.
-    """
-
-    def __init__(self, batches: Any) -> None:
-        self._iterator = iter(batches)
-        self._lock = threading.Lock()
-        self._ready: tuple | None = None  # (batch,), (): the end, or (None, exception)
-
-    def prefetch(self) -> None:
-        with self._lock:
-            if self._ready is None:
-                try:
-                    self._ready = (next(self._iterator),)
-                except StopIteration:
-                    self._ready = ()
-                except Exception as error:  # raised again by __next__, in the loop's thread
-                    self._ready = (None, error)
-
-    def __iter__(self) -> _Lookahead:
-        return self
-
-    def __next__(self) -> Any:
-        with self._lock:
-            if self._ready is None:
-                return next(self._iterator)
-            ready, self._ready = self._ready, None
-        if not ready:
-            raise StopIteration
-        if len(ready) == 2:
-            raise ready[1]
-        return ready[0]
-
-
-class Trainer:
+class Trainer(TrainingStep, RunValidation):
     """Runs the schedule on ``train_data`` and validates on ``val_data`` after every epoch.
 
     :attr:`network` is the network trained; :attr:`average` the moving average of its weights (where
@@ -175,15 +138,15 @@ class Trainer:
         #: epoch rows, learning-curve points and round summaries (written into the run folder by the writing rank)
         self.metrics = MetricsLog(self.out if self.writes else None, f"{config.spec.name} on {config.data_name}",
                                   len(schedule.rounds))
-        self._constant: ConstantGuess | None = None
-        self._curve_data: list[Any] | None = None
+        self._constant = None  # RunValidation's, made when first asked for
+        self._curve_data = None
         self.skipped: list[str] = []
         #: set by :meth:`request_stop` (a SIGINT handler): checkpoint and stop after the current step
         self.stop_requested = False
         #: true from the optimizer update until the position has moved past that step
         self.updating = False
         #: the current epoch's batches while its steps run (see :meth:`prefetch_batch`)
-        self._batches: _Lookahead | None = None
+        self._batches: Lookahead | None = None
 
     @property
     def final_network(self) -> torch.nn.Module:
@@ -320,7 +283,7 @@ class Trainer:
         bar = tqdm(total=current.steps, initial=p.step, disable=not (self.main and self.config.progress), leave=False,
                    desc=f"round {p.round + 1}/{len(self.config.schedule.rounds)} epoch {p.epoch + 1}/{current.epochs}",
                    dynamic_ncols=True)
-        self._batches = _Lookahead(self._loader(p.round, p.epoch, current.steps, p.step))
+        self._batches = Lookahead(self._loader(p.round, p.epoch, current.steps, p.step))
         try:
             for batch in self._batches:
                 self._step(batch, current, bar)
@@ -394,7 +357,7 @@ class Trainer:
             p.round += 1
             p.epoch = 0
 
-    # one step ------------------------------------------------------------------------------
+    # batches ------------------------------------------------------------------------------
     def _loader(self, round_index: int, epoch: int, steps: int, first_step: int) -> Iterable[dict]:
         """This rank's batches of steps ``first_step`` to ``steps`` of (round, epoch)."""
         if not self.batch_helpers:
@@ -405,84 +368,6 @@ class Trainer:
         samples = epoch_samples(self.train_data, self.config, round_index, epoch, steps, first_step)
         return self._helpers.batches(samples, self.config.batch_size)
 
-    def _on_device(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """A batch's left and right views, ground-truth disparity and validity mask, on the run's device."""
-        return tuple(batch[key].to(self.device, non_blocking=True) for key in ("left", "right", "disparity", "valid"))
-
-    def _train_step(self, batch: dict, weights: tuple[float, ...]) -> tuple[float, float]:
-        """Forward, loss and backward of ``batch``, then the update; returns the loss and the train EPE."""
-        left, right, gt, valid = self._on_device(batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        matching = self.matching_weight
-        with self.autocast():
-            outputs = self.forward_model(left, right, return_correlation=True) if matching else self.forward_model(left, right)
-        initial, final, loss = self.outputs_loss(outputs, gt, valid, weights)
-        if not torch.isfinite(loss):
-            raise TrainingError(f"non-finite loss ({loss.item()}) {self._where()}")
-        self.scaler.scale(loss).backward()
-        self.optimizer_step()
-        return loss.item(), self._train_epe(final[0].detach(), gt, valid)
-
-    def autocast(self) -> contextlib.AbstractContextManager:
-        """The mixed-precision context of a training forward (``amp``; off: a context that changes nothing).
-
-        Without autocast's cache of cast weights: with it, a weight used twice in a forward (the extractor's, on the
-        left and the right view) is cast once and the two uses' gradients are summed in the low precision; without
-        it, each use has a cast of its own and the sum is in float32. The cache is also one for the whole process,
-        emptied whenever any thread leaves its outermost autocast: a subnet running beside another (the supernet's
-        parallel sandwich step) would get one cast or two depending on when the other finished, and so gradients
-        that differ from run to run.
-
-        Off, it is no autocast at all: a disabled one still sets the process's cache flag, and a compiled forward
-        guards on that flag, so the compiled backend compiled its graph again for any call outside this context.
-        """
-        if not self.amp:
-            return contextlib.nullcontext()
-        return torch.autocast(self.device.type, cache_enabled=False)
-
-    def _train_epe(self, disparity: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor) -> float:
-        """The batch's EPE on valid pixels below ``max_disp``, as a masked sum (no boolean indexing, as the loss)."""
-        mask = valid & (gt < self.config.spec.max_disp)
-        count = int(mask.sum())
-        return float(torch.where(mask, (disparity - gt).abs(), 0.0).sum()) / count if count else math.nan
-
-    @property
-    def matching_weight(self) -> float:
-        """The current round's weight of the matching loss on RB-NetC's correlation (0: not computed)."""
-        rounds = self.config.schedule.rounds
-        return rounds[min(self.position.round, len(rounds) - 1)].matching
-
-    def outputs_loss(self, outputs: tuple, gt: torch.Tensor, valid: torch.Tensor, weights: tuple[float, ...]
-                     ) -> tuple[list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
-        """One forward's outputs in float32 and their loss: the multi-scale loss of both networks, plus the
-        round's matching loss on the correlation volume (``outputs[2]``) when the round has one."""
-        initial = [o.float() for o in outputs[0]]
-        final = [o.float() for o in outputs[1]]
-        spec = self.config.spec
-        loss = fadnet_loss(initial, final, gt, valid, weights, spec.max_disp)
-        matching = self.matching_weight
-        if matching:
-            loss = loss + matching * matching_loss(outputs[2], gt, valid, 2 ** spec.correlation_level, spec.max_disp)
-        return initial, final, loss
-
-    def optimizer_step(self) -> None:
-        """The update from the accumulated gradients: clipped to ``grad_clip``, loss-scaled on CUDA AMP."""
-        self.updating = True  # until the position moves past this step (see request_stop)
-        if self.config.grad_clip is not None:
-            self.scaler.unscale_(self.optimizer)
-            torch.nn.utils.clip_grad_norm_(self.network.parameters(), self.config.grad_clip)
-        self.scaler.step(self.optimizer)
-        self.scaler.update()
-
-    # validation ----------------------------------------------------------------------------
-    @property
-    def constant(self) -> ConstantGuess | None:
-        """The best constant guess on the validation pairs scored after every epoch (computed once)."""
-        if self._constant is None and self.val_data is not None and self.main:
-            self._constant = constant_guess(self.val_data, self.config.data_name, self.config.spec.max_disp,
-                                            self.config.val_samples)
-        return self._constant
-
     @property
     def steps_per_epoch(self) -> int:
         """Steps of an epoch-based round's epoch (the data set over the global batch)."""
@@ -492,51 +377,6 @@ class Trainer:
     def total_steps(self) -> int:
         """Steps of the whole schedule."""
         return sum(math.prod(r.length(self.steps_per_epoch)) for r in self.config.schedule.rounds)
-
-    def curve_interval(self) -> int:
-        """Steps between learning-curve points (0: no curve)."""
-        cfg = self.config
-        if cfg.curve_every is not None:
-            return max(0, cfg.curve_every)
-        if not self.writes or self.val_data is None:
-            return 0
-        return max(1, self.total_steps // max(1, cfg.curve_points))
-
-    def _curve_point(self) -> None:
-        """Validation EPE on the first ``curve_samples`` validation pairs (held in memory; never more than
-        ``val_samples``), and train EPE."""
-        cfg = self.config
-        if self._curve_data is None:
-            count = min(cfg.curve_samples, len(self.val_data)) if self.val_data is not None else 0
-            count = min(count, cfg.val_samples) if cfg.val_samples else count
-            self._curve_data = [self.val_data[i] for i in range(count)]
-        val_epe = float("nan")
-        if self._curve_data:
-            val_epe = evaluate(self.validation_network(), self._curve_data, cfg.data_name, self.device,
-                               cfg.spec.max_disp).all.epe
-        self.metrics.add_curve_point(self.position.global_step, self.position.round + 1, val_epe)
-
-    def validation_network(self) -> torch.nn.Module:
-        """The network each epoch's validation and the learning curve score: :attr:`final_network` (a supernet
-        scores a subnet of it)."""
-        return self.final_network
-
-    def validation_model(self) -> torch.nn.Module:
-        """Deprecated: :meth:`validation_network`."""
-        warnings.warn("Trainer.validation_model is deprecated; use Trainer.validation_network", DeprecationWarning,
-                      stacklevel=2)
-        return self.validation_network()
-
-    def validate(self) -> EvaluationResult | None:
-        if self.val_data is None or not self.main:
-            return None
-        result = evaluate(self.validation_network(), self.val_data, self.config.data_name, self.device,
-                          self.config.spec.max_disp, max_samples=self.config.val_samples)
-        if not math.isfinite(result.all.epe):
-            reason = ("no validation pixel has valid ground truth" if result.all.num_pixels == 0
-                      else f"validation EPE is {result.all.epe}")
-            raise TrainingError(f"{reason} at round {self.position.round + 1}, epoch {self.position.epoch + 1}")
-        return result
 
     def finish(self) -> dict[str, Any]:
         """Write ``final.pth`` and ``summary.json``; checks that every rank holds the same weights."""

@@ -218,9 +218,9 @@ def test_a_channels_last_training_step_computes_what_an_nchw_one_does():
 def test_batches_made_early_in_another_thread_are_the_batches_in_their_order():
     import threading
 
-    from fadnet_nas.training.trainer import _Lookahead
+    from fadnet_nas.training.batches import Lookahead
 
-    batches = _Lookahead(range(5))
+    batches = Lookahead(range(5))
     taken = [next(batches)]
     worker = threading.Thread(target=batches.prefetch)
     worker.start()
@@ -228,19 +228,19 @@ def test_batches_made_early_in_another_thread_are_the_batches_in_their_order():
     batches.prefetch()  # the next one is made already: nothing more
     taken += list(batches)
     assert taken == [0, 1, 2, 3, 4]
-    ended = _Lookahead([])
+    ended = Lookahead([])
     ended.prefetch()
     assert list(ended) == []
 
 
 def test_an_error_making_a_batch_early_is_raised_where_the_batch_is_taken():
-    from fadnet_nas.training.trainer import _Lookahead
+    from fadnet_nas.training.batches import Lookahead
 
     def failing():
         yield 0
         raise FileNotFoundError("data/left/0001.png")
 
-    batches = _Lookahead(failing())
+    batches = Lookahead(failing())
     assert next(batches) == 0
     batches.prefetch()  # raises nothing here
     with pytest.raises(FileNotFoundError, match="0001.png"):
