@@ -211,7 +211,7 @@ def test_a_supernet_setting_has_one_definition_and_one_name_in_search_and_supern
 FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
 #: ``--flag`` strings the library may hold: not options of ours (module -> strings, and why)
 FOREIGN_FLAGS = {
-    "fadnet_nas.deploy.kernels": {"--version"},  # asks the C++ compiler its version
+    "fadnet_nas.deploy.kernel_library": {"--version"},  # asks the C++ compiler its version
 }
 
 

@@ -12,42 +12,26 @@ one channel in a vector instead:
 - :class:`ComposedHead`: a decoder's level-0 ``pred0(iconv0(...))`` as one 5x5 convolution, exact at the border;
 - :func:`warp_error` (:class:`WarpError`): RB-NetS's warped right view and photometric error in one pass.
 
-:func:`use_thin_convs` puts them into a folded inference copy. The library is built on first use with the
-C++ compiler that ``torch.compile`` also needs on the CPU (``$CXX``, else ``g++``), with ``-O3 -march=native
--fopenmp``, and cached under ``$FADNET_NAS_CACHE`` (default ``~/.cache/fadnet_nas``) by a hash of its source,
-the compiler and the CPU, and loaded only after its SHA-256 matches the record of its build (see
-:mod:`.kernel_cache`: the folder must be ours, builds take turns on a file lock). Without a compiler, or
-where the build fails, every operator computes the same with torch's own (one warning says so);
-:func:`kernel_available` tells which. To ``torch.compile`` the operators (``torch.ops.fadnet_nas.*``) are
-opaque calls.
+:func:`use_thin_convs` puts them into a folded inference copy. The C++ library is built on first use and
+cached (:mod:`.kernel_library`); without a compiler, or where the build fails, every operator computes the same
+with torch's own (one warning says so): :func:`~.kernel_library.kernel_available` tells which. To
+``torch.compile`` the operators (``torch.ops.fadnet_nas.*``) are opaque calls.
 
-Each C signature is declared once, in ``thin_conv.cpp``: :func:`signatures` reads the ctypes argument types from
-its prototypes. The library is plain C++ (no torch headers) rather than a ``torch.utils.cpp_extension`` build
-with ``TORCH_LIBRARY`` schemas because the torch headers make a build of it about ten times slower, and the
-build happens on a user's first run of the compiled backend.
+The library is plain C++ (no torch headers) rather than a ``torch.utils.cpp_extension`` build with
+``TORCH_LIBRARY`` schemas because the torch headers make a build of it about ten times slower, and the build
+happens on a user's first run of the compiled backend.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import re
-import shutil
-import subprocess
-import threading
-import warnings
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .kernel_cache import cached_library, trusted_folder
+from .kernel_library import Piece, library
 
-SOURCE = Path(__file__).with_name("thin_conv.cpp")
-FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
 ACTIVATIONS = {"none": 0, "relu": 1, "leaky_relu": 2}
 #: the widest iconv the kernel takes, where it measured faster; a 32-output layer (65 -> 32 at 144x240)
 #: took 8.0 ms here against oneDNN's 6.6 ms (4.0 more for its concatenation), not tried in a whole model
@@ -59,119 +43,6 @@ STRIDED_MAX_OUT_CHANNELS = 8
 PIECES_STRIDED_MAX_OUT_CHANNELS = 16
 #: and for the decoders' 4x4 stride-2 transposed convolutions
 DECONV_MAX_OUT_CHANNELS = 16
-
-
-class _Piece(ctypes.Structure):
-    _fields_ = [("data", ctypes.c_void_p), ("sb", ctypes.c_int64), ("sc", ctypes.c_int64), ("sy", ctypes.c_int64),
-                ("sx", ctypes.c_int64), ("channels", ctypes.c_int32)]
-
-
-#: C parameter types of thin_conv.cpp's ``extern "C"`` functions -> ctypes (every pointer but a Piece table is a
-#: tensor's data or strides, passed as its address)
-_C_TYPES = {"int": ctypes.c_int, "float": ctypes.c_float, "const Piece*": ctypes.POINTER(_Piece), "void": None}
-_PROTOTYPE = re.compile(r"^(int|void) (fadnet_\w+)\(([^)]*)\)\s*\{", re.MULTILINE)
-
-
-def signatures(source: str) -> dict[str, tuple[type | None, list[type]]]:
-    """``{function: (return type, argument types)}`` of every ``fadnet_*`` function ``source`` defines, read from its
-    prototypes: the one declaration of each signature is the C++ one, and ctypes gets it from there."""
-    table = {}
-    for result, name, params in _PROTOTYPE.findall(source):
-        types = []
-        for param in filter(None, (" ".join(p.split()) for p in params.split(","))):
-            kind = param.rsplit(" ", 1)[0].replace(" *", "*")
-            types.append(_C_TYPES[kind] if kind in _C_TYPES else ctypes.c_void_p if kind.endswith("*") else None)
-            if types[-1] is None:
-                raise RuntimeError(f"{SOURCE.name}: {name}: no ctypes type for {param!r}")
-        table[name] = (_C_TYPES[result], types)
-    return table
-
-
-_LOCK = threading.Lock()
-_LIBRARY: ctypes.CDLL | None = None
-_TRIED = False
-
-
-def cache_dir() -> Path:
-    root = os.environ.get("FADNET_NAS_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache",
-                                                              "fadnet_nas")
-    return Path(root) / "kernels"
-
-
-def _cpu_identity() -> str:
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.processor()
-    keep = [line for line in lines if line.startswith(("model name", "flags"))][:2]
-    return "\n".join(keep)
-
-
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CXX", "g++"))
-
-
-def _digest(cxx: str) -> str:
-    """What names a build: the source, the flags, the compiler's version and the CPU."""
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
-    return hashlib.sha256(b"\0".join([SOURCE.read_bytes(), " ".join(FLAGS).encode(), version.encode(),
-                                      _cpu_identity().encode(), platform.machine().encode()])).hexdigest()[:20]
-
-
-def _required_compiler() -> str:
-    cxx = _compiler()
-    if cxx is None:
-        raise RuntimeError(f"no C++ compiler ({os.environ.get('CXX', 'g++')}) on PATH")
-    return cxx
-
-
-def library_path() -> Path:
-    """Where the cache keeps the library for this source, compiler and CPU (built or not); needs a compiler."""
-    return cache_dir() / f"thin_conv-{_digest(_required_compiler())}.so"
-
-
-def build(force: bool = False) -> Path:
-    """Compile ``thin_conv.cpp`` into the cache unless a checked build is there; return the library's path.
-
-    The cache's rules (:mod:`.kernel_cache`): a folder that is not ours is replaced by a private one for
-    this process (one warning); a cached file is used only when its SHA-256 matches the record of its build,
-    and rebuilt otherwise; processes building at once take turns on a file lock. Raises ``RuntimeError``
-    with the compiler's message when there is no compiler or the build fails.
-    """
-    cxx = _required_compiler()
-    name = library_path().name
-    folder = trusted_folder(cache_dir())
-
-    def compile_to(out: Path) -> None:
-        result = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", str(out)], capture_output=True, text=True)
-        if result.returncode != 0:
-            raise RuntimeError(f"{cxx} failed on {SOURCE.name}: {result.stderr.strip().splitlines()[-1:] or result.returncode}")
-
-    try:
-        return cached_library(folder, name, compile_to, force)
-    except OSError as exc:
-        raise RuntimeError(f"kernel cache {folder}: {exc.strerror or exc}") from None
-
-
-def library() -> ctypes.CDLL | None:
-    """The loaded kernel library, built on first call; None (after one warning) where it cannot be."""
-    global _LIBRARY, _TRIED
-    with _LOCK:
-        if not _TRIED:
-            _TRIED = True
-            try:
-                lib = ctypes.CDLL(str(build()))
-                for name, (result, arguments) in signatures(SOURCE.read_text()).items():
-                    function = getattr(lib, name)
-                    function.restype, function.argtypes = result, arguments
-                _LIBRARY = lib
-            except (RuntimeError, OSError, AttributeError) as error:  # AttributeError: a symbol is missing
-                warnings.warn(f"thin convolution kernel unavailable, using torch's convolution instead: {error}", stacklevel=2)
-        return _LIBRARY
-
-
-def kernel_available() -> bool:
-    return library() is not None
 
 
 def _layout(out: Tensor, planar: bool) -> Tensor:
@@ -207,7 +78,7 @@ def _usable(lib: ctypes.CDLL | None, pieces: list[Tensor], weight: Tensor) -> bo
 
 
 def _table(pieces: list[Tensor]) -> ctypes.Array:
-    return (_Piece * len(pieces))(*[_Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
+    return (Piece * len(pieces))(*[Piece(p.data_ptr(), *p.stride(), p.shape[1]) for p in pieces])
 
 
 def _reference(pieces: list[Tensor], weight: Tensor, bias: Tensor | None, stride: int, act: int, slope: float,

@@ -43,7 +43,8 @@ from torch import Tensor, nn
 from ..errors import UsageError
 from ..model import FADNet
 from .fold import inference_copy
-from .kernels import kernel_available, use_thin_convs
+from .kernel_library import kernel_available
+from .kernels import use_thin_convs
 
 BACKENDS = ("eager", "compiled", "onnxruntime")
 PRECISIONS = ("fp32", "bf16")

@@ -112,9 +112,9 @@ def _python(code: str, cache: Path, **env: str) -> subprocess.Popen:
 LOAD = """
     import warnings
     warnings.simplefilter("error")  # any warning (a fallback, an untrusted folder) fails the process
-    from fadnet_nas.deploy import kernels
-    assert kernels.kernel_available()
-    print(kernels.build())
+    from fadnet_nas.deploy import kernel_library
+    assert kernel_library.kernel_available()
+    print(kernel_library.build())
 """
 
 PLANTED = r"""
@@ -136,11 +136,11 @@ def _plant(path: Path, marker: Path, work: Path) -> None:
 @needs_gxx
 @pytest.mark.parametrize("how", ["without-record", "with-a-record-in-an-untrusted-folder"])
 def test_a_planted_library_is_never_loaded(tmp_path, monkeypatch, how):
-    from fadnet_nas.deploy import kernels
+    from fadnet_nas.deploy import kernel_library
 
     cache = tmp_path / "cache"
     monkeypatch.setenv("FADNET_NAS_CACHE", str(cache))
-    target = kernels.library_path()  # the name the loader computes
+    target = kernel_library.library_path()  # the name the loader computes
     target.parent.mkdir(parents=True, mode=0o700)
     marker = tmp_path / "MARKER"
     _plant(target, marker, tmp_path)

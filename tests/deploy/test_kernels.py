@@ -15,13 +15,13 @@ import torch.nn.functional as F
 from torch import nn
 
 import fadnet_nas
-from fadnet_nas.deploy import kernels
+from fadnet_nas.deploy import kernel_library, kernels
 from fadnet_nas.deploy.fold import inference_copy
 from fadnet_nas.model.networks import warp_right_to_left
 
 from ..helpers import ROOT
 
-needs_kernel = pytest.mark.skipif(not kernels.kernel_available(), reason="no C++ compiler: the kernels fall back to torch")
+needs_kernel = pytest.mark.skipif(not kernel_library.kernel_available(), reason="no C++ compiler: the kernels fall back to torch")
 
 
 def _relative(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -64,13 +64,14 @@ def test_the_eight_lane_build_computes_what_torch_computes(monkeypatch, tmp_path
     import ctypes
 
     library = tmp_path / "thin_conv_8.so"
-    subprocess.run([kernels._required_compiler(), *kernels.FLAGS, "-mno-avx512f", str(kernels.SOURCE), "-o", str(library)],
+    compiler, source = kernel_library._required_compiler(), kernel_library.SOURCE
+    subprocess.run([compiler, *kernel_library.FLAGS, "-mno-avx512f", str(source), "-o", str(library)],
                    check=True, capture_output=True, timeout=300)
     lib = ctypes.CDLL(str(library))
-    for name, (result, arguments) in kernels.signatures(kernels.SOURCE.read_text()).items():
+    for name, (result, arguments) in kernel_library.signatures(kernel_library.SOURCE.read_text()).items():
         getattr(lib, name).restype, getattr(lib, name).argtypes = result, arguments
-    monkeypatch.setattr(kernels, "_TRIED", True)
-    monkeypatch.setattr(kernels, "_LIBRARY", lib)
+    monkeypatch.setattr(kernel_library, "_TRIED", True)
+    monkeypatch.setattr(kernel_library, "_LIBRARY", lib)
     generator = torch.Generator().manual_seed(8)
     for (stride, k), cout in itertools.product([(1, 1), (1, 3), (2, 3), (2, 7)], (1, 2, 3, 4, 5, 6, 7, 8, 11, 16)):
         pieces = _pieces(2, 7, 203, generator)  # wider than a column chunk (12 vectors)
@@ -155,8 +156,8 @@ def test_model_with_kernels_reproduces_the_model(variant, size):
 
 
 def test_without_the_library_the_operators_fall_back_to_torch(monkeypatch):
-    monkeypatch.setattr(kernels, "_TRIED", True)
-    monkeypatch.setattr(kernels, "_LIBRARY", None)
+    monkeypatch.setattr(kernel_library, "_TRIED", True)
+    monkeypatch.setattr(kernel_library, "_LIBRARY", None)
     generator = torch.Generator().manual_seed(7)
     pieces = _pieces(1, 9, 20, generator)
     weight, bias = torch.randn(5, 13, 3, 3, generator=generator), torch.randn(5, generator=generator)
@@ -174,14 +175,14 @@ def test_a_missing_compiler_is_one_warning_and_the_fallback(tmp_path):
     # in a process of its own: the library is looked up once per process, and this one's must stay as it is
     code = textwrap.dedent("""
         import warnings
-        from fadnet_nas.deploy import kernels
+        from fadnet_nas.deploy import kernel_library
         try:
-            kernels.build()
+            kernel_library.build()
         except RuntimeError as error:
             print("build:", error)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            print("library:", kernels.library(), kernels.library())
+            print("library:", kernel_library.library(), kernel_library.library())
         for warning in caught:
             print("warning:", warning.message)
     """)
@@ -198,10 +199,10 @@ def test_a_missing_compiler_is_one_warning_and_the_fallback(tmp_path):
 @needs_kernel
 def test_the_library_is_built_once_into_the_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("FADNET_NAS_CACHE", str(tmp_path))
-    first = kernels.build()
+    first = kernel_library.build()
     assert first.parent == tmp_path / "kernels" and first.suffix == ".so"
     modified = os.stat(first).st_mtime_ns
-    assert kernels.build() == first and os.stat(first).st_mtime_ns == modified  # reused, not rebuilt
+    assert kernel_library.build() == first and os.stat(first).st_mtime_ns == modified  # reused, not rebuilt
     # beside it only its build's SHA-256 record and the build lock: no temporary file left behind
     assert sorted(p.name for p in first.parent.iterdir()) == sorted([first.name, f"{first.name}.lock", f"{first.name}.sha256"])
 
@@ -225,12 +226,12 @@ def test_each_kernel_signature_is_declared_once_in_the_cpp_source():
     """ctypes reads the argument types from thin_conv.cpp's prototypes: nothing mirrors them by hand."""
     import ctypes
 
-    from fadnet_nas.deploy.kernels import SOURCE, _Piece, signatures
+    from fadnet_nas.deploy.kernel_library import SOURCE, Piece, signatures
 
     table = signatures(SOURCE.read_text())
     assert sorted(table) == ["fadnet_thin_conv", "fadnet_thin_deconv", "fadnet_warp_error"]
     result, arguments = table["fadnet_thin_conv"]
-    assert result is ctypes.c_int and len(arguments) == 15 and arguments[0] is ctypes.POINTER(_Piece)
+    assert result is ctypes.c_int and len(arguments) == 15 and arguments[0] is ctypes.POINTER(Piece)
     assert arguments[7] is ctypes.c_void_p and arguments[11] is ctypes.c_float  # const float* weight, float slope
     assert len(table["fadnet_thin_deconv"][1]) == 11
     assert table["fadnet_warp_error"][0] is None and len(table["fadnet_warp_error"][1]) == 13

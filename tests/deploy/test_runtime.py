@@ -7,7 +7,7 @@ import torch
 
 import fadnet_nas
 from fadnet_nas.cli import run
-from fadnet_nas.deploy import Runtime, check_runtime, kernels, prepare
+from fadnet_nas.deploy import Runtime, check_runtime, kernel_library, kernels, prepare
 from fadnet_nas.errors import UsageError
 from fadnet_nas.info import main as info_main
 from fadnet_nas.model.padding import run_padded
@@ -30,7 +30,7 @@ def test_onnxruntime_runner_reproduces_the_model(tiny_t, pair, size):
 def test_compiled_runner_reproduces_the_model(tiny_t, pair):
     left, right = pair(64, 128)
     runner = prepare(tiny_t, Runtime("compiled", "fp32"))
-    if kernels.kernel_available():  # on the CPU, in fp32, the narrow layers and the warp are the project's kernels
+    if kernel_library.kernel_available():  # on the CPU, in fp32, the narrow layers and the warp are the project's kernels
         compiled = runner.inner._orig_mod
         assert any(isinstance(m, kernels.ThinConv) for m in compiled.modules())
         assert isinstance(compiled.warp_error, kernels.WarpError)
