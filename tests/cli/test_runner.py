@@ -138,7 +138,9 @@ def test_every_command_keeps_freed_memory_for_its_next_allocations(tmp_path):
     out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     pages = 12 * (8 << 20) // 4096
-    assert int(out.stdout.strip()) < pages // 20  # the 96 MB came back from the heap, not as fresh pages
+    # the 96 MB came back from the heap, not as fresh pages (without the setting: every step faults all 24,576 in
+    # again); the heap may still grow once by one tensor's 2,048 pages, in the second step or the third
+    assert int(out.stdout.strip()) < pages // 4
 
 
 def test_a_malloc_setting_the_user_made_wins(monkeypatch):
