@@ -29,6 +29,7 @@ from .kernel_cache import cached_library, trusted_folder
 SOURCE = Path(__file__).with_name("thin_conv.cpp")
 FLAGS = ("-O3", "-march=native", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
 
+
 class Piece(ctypes.Structure):
     """One input of a convolution that reads several tensors as one: its data, strides and channels."""
 
